@@ -1,0 +1,27 @@
+<!-- Scene for the quadcopter: floor, light, sky and a fixed overview camera.
+     The floor lies at z = -0.5 m so that the paper's start at z = 0 is clear of it. -->
+<mujoco model="quadcopter scene">
+  <include file="quadcopter.xml"/>
+
+  <statistic center="0 0 2" extent="4"/>
+
+  <visual>
+    <headlight diffuse="0.6 0.6 0.6" ambient="0.3 0.3 0.3" specular="0 0 0"/>
+    <rgba haze="0.15 0.25 0.35 1"/>
+    <global azimuth="-130" elevation="-20" offwidth="1920" offheight="1080"/>
+    <quality shadowsize="2048"/>
+  </visual>
+
+  <asset>
+    <texture type="skybox" builtin="gradient" rgb1="0.3 0.5 0.7" rgb2="0 0 0" width="512" height="3072"/>
+    <texture type="2d" name="groundplane" builtin="checker" mark="edge" rgb1="0.2 0.3 0.4" rgb2="0.1 0.2 0.3"
+      markrgb="0.8 0.8 0.8" width="300" height="300"/>
+    <material name="groundplane" texture="groundplane" texuniform="true" texrepeat="5 5" reflectance="0.2"/>
+  </asset>
+
+  <worldbody>
+    <light pos="0 0 8" dir="0 0 -1" directional="true"/>
+    <geom name="floor" pos="0 0 -0.5" size="0 0 0.05" type="plane" material="groundplane"/>
+    <camera name="overview" pos="6 -6 6" xyaxes="1 1 0 -0.4 0.4 0.82"/>
+  </worldbody>
+</mujoco>

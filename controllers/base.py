@@ -1,0 +1,150 @@
+"""The controller interface, its output, and typed gain parsing shared by every controller."""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from collections.abc import Mapping
+from typing import Any, NamedTuple, Protocol, TypeVar, get_args, get_origin, get_type_hints
+
+from quadsim.errors import ConfigError
+from quadsim.types import ReferenceSample, VehicleParams, VehicleState
+
+NAN = float("nan")
+
+
+class ControllerOutput(NamedTuple):
+    """Command and diagnostics of one control tick (immutable).
+
+    Attributes:
+      thrust: collective thrust along body z, N.
+      moment_x, moment_y, moment_z: body moments, N·m.
+      roll_desired, pitch_desired, yaw_desired: attitude the position loop asks for, rad.
+      d_hat_roll, d_hat_pitch, d_hat_yaw: observer's disturbance estimate, rad/s² (NaN without one).
+      s_x, s_y, s_z: position sliding variables, m/s (NaN for controllers without them).
+      s_roll, s_pitch, s_yaw: attitude sliding variables, rad/s (NaN likewise).
+    """
+
+    thrust: float
+    moment_x: float
+    moment_y: float
+    moment_z: float
+    roll_desired: float = NAN
+    pitch_desired: float = NAN
+    yaw_desired: float = NAN
+    d_hat_roll: float = NAN
+    d_hat_pitch: float = NAN
+    d_hat_yaw: float = NAN
+    s_x: float = NAN
+    s_y: float = NAN
+    s_z: float = NAN
+    s_roll: float = NAN
+    s_pitch: float = NAN
+    s_yaw: float = NAN
+
+
+class Controller(Protocol):
+    """A discrete-time flight controller: state and reference in, thrust and moments out.
+
+    Implementations fix their sample period at construction, keep internal state
+    (observers, filters) that :meth:`reset` clears, and import neither mujoco nor rerun.
+    """
+
+    dt: float
+
+    def reset(self) -> None:
+        """Clear internal state so that the next update behaves like the first."""
+
+    def update(self, t: float, state: VehicleState, ref: ReferenceSample) -> ControllerOutput:
+        """Compute the command for the tick at time ``t`` (s)."""
+
+
+class ControllerFactory(Protocol):
+    """Builds a controller from gains, the nominal vehicle model and the control period (s)."""
+
+    def __call__(self, gains: Any, params: VehicleParams, dt: float) -> Controller: ...
+
+
+G = TypeVar("G")
+
+
+def gains_from_mapping(cls: type[G], values: Mapping[str, Any], *, base: G | None = None) -> G:
+    """Validate gain overrides into a frozen gains dataclass.
+
+    Float fields take a finite number; ``tuple[float, float, float]`` fields take a
+    number (used on every axis) or a list of three; ``str`` fields take a string;
+    ``bool`` fields take true or false. A field's metadata may give ``choices`` and
+    ``minimum`` (exclusive unless ``inclusive`` is set).
+
+    Args:
+      cls: the gains dataclass.
+      values: overrides by field name.
+      base: the gains to start from; defaults to ``cls()``.
+
+    Raises:
+      ConfigError: an unknown name (the message lists the valid ones) or a bad value;
+        ``field`` names the gain.
+    """
+    fields = {f.name: f for f in dataclasses.fields(cls)}  # type: ignore[arg-type]
+    hints = get_type_hints(cls)
+    changes: dict[str, Any] = {}
+    for key, raw in values.items():
+        if key not in fields:
+            raise ConfigError(f"unknown gain; valid gains are {', '.join(fields)}", field=key)
+        changes[key] = _coerce(fields[key], hints[key], raw)
+    return dataclasses.replace(base if base is not None else cls(), **changes)  # type: ignore[type-var]
+
+
+def _coerce(field: dataclasses.Field, kind: Any, raw: Any) -> Any:
+    meta = field.metadata
+    if kind is bool:
+        if not isinstance(raw, bool):
+            raise ConfigError(f"expected true or false, got {raw!r}", field=field.name)
+        return raw
+    if kind is str:
+        if not isinstance(raw, str):
+            raise ConfigError(f"expected a string, got {raw!r}", field=field.name)
+        choices = meta.get("choices")
+        if choices and raw not in choices:
+            raise ConfigError(f"{raw!r} is not one of {', '.join(map(repr, choices))}", field=field.name)
+        return raw
+    if kind is float:
+        return _number(raw, field)
+    if get_origin(kind) is tuple and len(get_args(kind)) == 3:
+        if isinstance(raw, (list, tuple)):
+            if len(raw) != 3:
+                raise ConfigError(f"expected one number or a list of 3, got {len(raw)} values", field=field.name)
+            return tuple(_number(v, field) for v in raw)
+        value = _number(raw, field)
+        return (value, value, value)
+    raise TypeError(f"unsupported gain type {kind!r}")  # a programming error, not user input
+
+
+def _number(raw: Any, field: dataclasses.Field) -> float:
+    if isinstance(raw, bool) or not isinstance(raw, (int, float)):
+        raise ConfigError(f"expected a number, got {raw!r}", field=field.name)
+    value = float(raw)
+    if not math.isfinite(value):
+        raise ConfigError(f"expected a finite number, got {raw!r}", field=field.name)
+    minimum = field.metadata.get("minimum")
+    if minimum is not None:
+        inclusive = field.metadata.get("inclusive", False)
+        if value < minimum or (value == minimum and not inclusive):
+            relation = "≥" if inclusive else ">"
+            raise ConfigError(f"must be {relation} {minimum:g}, got {value:g}", field=field.name)
+    return value
+
+
+def positive(default: Any, **extra: Any) -> Any:
+    """A dataclass field whose numbers must be > 0."""
+    return dataclasses.field(default=default, metadata={"minimum": 0.0, **extra})
+
+
+def non_negative(default: Any) -> Any:
+    """A dataclass field whose numbers must be ≥ 0."""
+    return dataclasses.field(default=default, metadata={"minimum": 0.0, "inclusive": True})
+
+
+def choice(default: str, *choices: str) -> Any:
+    """A string dataclass field restricted to ``choices``."""
+    return dataclasses.field(default=default, metadata={"choices": choices})

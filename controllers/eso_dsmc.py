@@ -1,0 +1,133 @@
+"""The paper's controller: disturbance observer plus dual-power sliding-mode attitude control.
+
+Position loop: sliding surface ``S = C·e + ė`` with ``e = p − p_d`` and the
+exponential reaching law ``Ṡ = −ε·S − η·sw(S)``, giving the virtual input
+``u1 = −C·ė + (K/m)·v + p̈_d − ε·S − η·sw(S)`` (+ g on z). The thrust vector
+``m·u1`` is inverted into thrust and desired roll and pitch; a command filter gives
+their derivatives. Attitude loop: ``S = C·E + Ė`` with ``E = Θ_d − Θ`` and the
+dual-power reaching law, ``u = C·Ė + a·Θ̇ + Θ̈_d − d̂ + (α|S|^k1 + β|S|^k2)·sw(S)``,
+and body moment ``I·u``. With ``observer = false`` this is plain DSMC.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+from controllers.attitude import invert_thrust_vector
+from controllers.base import ControllerOutput, choice, non_negative, positive
+from controllers.dsmc import SWITCHING_FUNCTIONS, AttitudeSlidingMode, PositionSlidingMode
+from controllers.filters import CommandFilter
+from controllers.observer import DisturbanceObserver
+from quadsim.types import ReferenceSample, VehicleParams, VehicleState
+
+Triple = tuple[float, float, float]
+_new_tuple = tuple.__new__
+
+
+@dataclass(frozen=True)
+class EsoDsmcGains:
+    """Gains of :class:`EsoDsmcController`; per-axis triples are (x, y, z) or (roll, pitch, yaw).
+
+    Defaults are the paper's values where it gives them; the rest are chosen in
+    ``docs/controllers.md``.
+
+    Attributes:
+      position_surface: C_x, C_y, C_z, slope of the position sliding surface, 1/s (paper: 3).
+      position_epsilon: ε, exponential reaching rate, 1/s (paper: 2).
+      position_eta: η, switching gain, m/s² (paper: 5).
+      attitude_surface: C_Θ, slope of the attitude sliding surface, 1/s (paper: 5).
+      attitude_alpha, attitude_beta: α, β of the dual-power law (paper: 2, 2).
+      attitude_k1, attitude_k2: exponents k1 > 1 and 0 < k2 < 1 (paper: 2, 0.2).
+      attitude_reaching_law: ``"dual-power"`` (the paper) or ``"exponential"`` (an ablation).
+      attitude_epsilon, attitude_eta: ε, η of the exponential law when selected, 1/s and rad/s².
+      observer: whether the disturbance observer compensates the attitude loop.
+      observer_gain: n per channel, 1/s (not in the paper; 40).
+      switching: the attitude loop's sgn replacement, ``"tanh"`` (the paper) or ``"sign"``.
+      boundary_layer: δ of the attitude loop's tanh(S/δ), rad/s (0.05; 1 is the paper's literal tanh(S)).
+      position_switching: the position loop's sgn replacement, ``"tanh"`` or ``"sign"``.
+      position_boundary_layer: δ of the position loop's tanh(S/δ), m/s (1 = the paper's tanh(S)).
+      filter_frequency: natural frequency of the desired-angle command filter, rad/s (50).
+      filter_damping: its damping ratio (1).
+    """
+
+    position_surface: Triple = positive((3.0, 3.0, 3.0))
+    position_epsilon: Triple = non_negative((2.0, 2.0, 2.0))
+    position_eta: Triple = non_negative((5.0, 5.0, 5.0))
+    attitude_surface: Triple = positive((5.0, 5.0, 5.0))
+    attitude_alpha: Triple = non_negative((2.0, 2.0, 2.0))
+    attitude_beta: Triple = non_negative((2.0, 2.0, 2.0))
+    attitude_k1: Triple = positive((2.0, 2.0, 2.0))
+    attitude_k2: Triple = positive((0.2, 0.2, 0.2))
+    attitude_reaching_law: str = choice("dual-power", "dual-power", "exponential")
+    attitude_epsilon: Triple = non_negative((2.0, 2.0, 2.0))
+    attitude_eta: Triple = non_negative((2.0, 2.0, 2.0))
+    observer: bool = True
+    observer_gain: Triple = positive((40.0, 40.0, 40.0))
+    switching: str = choice("tanh", *SWITCHING_FUNCTIONS)
+    boundary_layer: float = positive(0.05)
+    position_switching: str = choice("tanh", *SWITCHING_FUNCTIONS)
+    position_boundary_layer: float = positive(1.0)
+    filter_frequency: float = positive(50.0)
+    filter_damping: float = positive(1.0)
+
+
+class EsoDsmcController:
+    """ESO + dual-power SMC of the paper (or plain DSMC with ``observer = False``).
+
+    Args:
+      gains: the gains; see :class:`EsoDsmcGains`.
+      params: the nominal vehicle model (mass, inertia, drag) the control law inverts.
+      dt: control period, s.
+    """
+
+    def __init__(self, gains: EsoDsmcGains, params: VehicleParams, dt: float):
+        self.gains, self.params, self.dt = gains, params, dt
+        g = gains
+        self._position = tuple(
+            PositionSlidingMode(c, eps, eta, k, g.position_switching, g.position_boundary_layer)
+            for c, eps, eta, k in zip(g.position_surface, g.position_epsilon, g.position_eta,
+                                      params.translational_damping_rate)
+        )  # fmt: skip
+        self._observers = tuple(
+            DisturbanceObserver(n, a, dt) for n, a in zip(g.observer_gain, params.rotational_damping_rate)
+        )
+        self._attitude = tuple(
+            AttitudeSlidingMode(g.attitude_surface[i], g.attitude_alpha[i], g.attitude_beta[i], g.attitude_k1[i],
+                                g.attitude_k2[i], params.rotational_damping_rate[i], g.switching, g.boundary_layer,
+                                self._observers[i] if g.observer else None, g.attitude_reaching_law,
+                                g.attitude_epsilon[i], g.attitude_eta[i])
+            for i in range(3)
+        )  # fmt: skip
+        self._filters = tuple(CommandFilter(g.filter_frequency, g.filter_damping, dt) for _ in range(2))
+        self._mass, self._gravity, self._inertia = params.mass, params.gravity, params.inertia
+
+    def reset(self) -> None:
+        """Clear the observers and the command filters."""
+        for observer in self._observers:
+            observer.reset()
+        for command_filter in self._filters:
+            command_filter.reset()
+
+    def update(self, t: float, state: VehicleState, ref: ReferenceSample) -> ControllerOutput:
+        """Compute thrust and body moments for this tick; see the module docstring for the laws."""
+        px, py, pz = self._position
+        ux = px.control(state.x - ref.x, state.vx - ref.vx, state.vx, ref.ax)
+        uy = py.control(state.y - ref.y, state.vy - ref.vy, state.vy, ref.ay)
+        uz = pz.control(state.z - ref.z, state.vz - ref.vz, state.vz, ref.az) + self._gravity
+        collective, roll_cmd, pitch_cmd = invert_thrust_vector(ux, uy, uz, ref.yaw)
+
+        # Desired roll and pitch come filtered with their derivatives; yaw's are exact.
+        roll_filter, pitch_filter = self._filters
+        roll_d, droll_d, ddroll_d = roll_filter.update(roll_cmd)
+        pitch_d, dpitch_d, ddpitch_d = pitch_filter.update(pitch_cmd)
+        ar, ap, ay = self._attitude
+        u_roll = ar.control(roll_d, droll_d, ddroll_d, state.roll, state.roll_rate)
+        u_pitch = ap.control(pitch_d, dpitch_d, ddpitch_d, state.pitch, state.pitch_rate)
+        u_yaw = ay.control(ref.yaw, ref.yaw_rate, ref.yaw_acceleration, state.yaw, state.yaw_rate)
+
+        ix, iy, iz = self._inertia
+        # tuple.__new__ skips the NamedTuple's Python-level __new__ on the per-step path.
+        return _new_tuple(ControllerOutput, (
+            self._mass * collective, ix * u_roll, iy * u_pitch, iz * u_yaw, roll_d, pitch_d, ref.yaw,
+            ar.d_hat, ap.d_hat, ay.d_hat, px.s, py.s, pz.s, ar.s, ap.s, ay.s,
+        ))  # fmt: skip

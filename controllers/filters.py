@@ -1,0 +1,68 @@
+"""Second-order command filter: a smooth command with its first two derivatives."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+
+def _expm(a: np.ndarray) -> np.ndarray:
+    # Scaling and squaring with a Taylor series: ample for the 3×3 matrices used here.
+    norm = float(np.abs(a).sum(axis=1).max())
+    squarings = max(0, math.ceil(math.log2(norm / 0.25))) if norm > 0.25 else 0
+    scaled = a / 2.0**squarings
+    result, term = np.eye(len(a)), np.eye(len(a))
+    for k in range(1, 20):
+        term = term @ scaled / k
+        result = result + term
+    for _ in range(squarings):
+        result = result @ result
+    return result
+
+
+class CommandFilter:
+    """Second-order low-pass ``ẍ = ω²(c − x) − 2ζω ẋ``, discretized exactly for a held command.
+
+    It turns a raw command (here a desired roll or pitch from the position loop) into
+    a smooth signal with exact first and second derivatives, which the attitude
+    sliding surface needs; differencing the raw command would spike the input.
+
+    Args:
+      frequency: natural frequency ω, rad/s.
+      damping: damping ratio ζ.
+      dt: sample period, s.
+    """
+
+    __slots__ = ("_a11", "_a12", "_a21", "_a22", "_b1", "_b2", "_fresh", "_v", "_x", "damping", "dt", "frequency")
+
+    def __init__(self, frequency: float, damping: float, dt: float):
+        self.frequency, self.damping, self.dt = frequency, damping, dt
+        w2, c = frequency * frequency, 2.0 * damping * frequency
+        # Augmented system [x, v, c] with dc/dt = 0 gives the zero-order-hold map in one exponential.
+        phi = _expm(np.array([[0.0, 1.0, 0.0], [-w2, -c, w2], [0.0, 0.0, 0.0]]) * dt)
+        (self._a11, self._a12, self._b1), (self._a21, self._a22, self._b2) = phi[0].tolist(), phi[1].tolist()
+        self.reset()
+
+    def reset(self) -> None:
+        """Forget the past; the next command initializes the filter at rest on it."""
+        self._x = 0.0
+        self._v = 0.0
+        self._fresh = True
+
+    def update(self, command: float) -> tuple[float, float, float]:
+        """Take the command of this tick and return the filtered value and its derivatives.
+
+        Args:
+          command: raw command, in the unit of the filtered signal.
+
+        Returns:
+          (value, first derivative per s, second derivative per s²) at this tick.
+        """
+        if self._fresh:
+            self._x, self._v, self._fresh = command, 0.0, False
+        x, v = self._x, self._v
+        acceleration = self.frequency * self.frequency * (command - x) - 2.0 * self.damping * self.frequency * v
+        self._x = self._a11 * x + self._a12 * v + self._b1 * command
+        self._v = self._a21 * x + self._a22 * v + self._b2 * command
+        return x, v, acceleration

@@ -1,0 +1,65 @@
+"""Where the bundled vehicle models and scenarios are, and the MJCF names quadsim uses."""
+
+from __future__ import annotations
+
+from importlib import resources
+from pathlib import Path
+
+from quadsim.errors import AssetError
+
+BODY = "quadcopter"
+FREE_JOINT = "root"
+THRUST_ACTUATOR = "thrust"
+MOMENT_ACTUATORS = ("moment_x", "moment_y", "moment_z")
+TRANSLATIONAL_DRAG_ACTUATORS = ("drag_x", "drag_y", "drag_z")
+ROTATIONAL_DRAG_ACTUATORS = ("drag_roll", "drag_pitch", "drag_yaw")
+TRACKING_CAMERA = "track"
+HOVER_KEYFRAME = "hover"
+
+_SOURCE_ROOT = Path(__file__).resolve().parent.parent
+
+
+def _data_dir(package: str, source_dir: str) -> Path:
+    # A source checkout (or editable install) has the folders beside the package;
+    # a wheel carries them as the package data of quadsim._assets / quadsim._scenarios.
+    local = _SOURCE_ROOT / source_dir
+    if local.is_dir():
+        return local
+    try:
+        path = Path(str(resources.files(package)))
+    except ModuleNotFoundError:
+        path = None
+    if path is None or not path.is_dir():
+        raise AssetError(f"bundled {source_dir}/ not found; reinstall quadsim with `pip install .`")
+    return path
+
+
+def assets_dir() -> Path:
+    """Folder holding one sub-folder per vehicle model."""
+    return _data_dir("quadsim._assets", "assets")
+
+
+def scenarios_dir() -> Path:
+    """Folder holding the bundled scenario files."""
+    return _data_dir("quadsim._scenarios", "scenarios")
+
+
+def scene_path(vehicle: str = "quadcopter") -> Path:
+    """Path of a vehicle's ``scene.xml``.
+
+    Args:
+      vehicle: name of the vehicle folder under ``assets/``.
+
+    Raises:
+      AssetError: no such vehicle; the message lists the bundled ones.
+    """
+    path = assets_dir() / vehicle / "scene.xml"
+    if not path.is_file():
+        known = sorted(p.name for p in assets_dir().iterdir() if (p / "scene.xml").is_file())
+        raise AssetError(f"no vehicle {vehicle!r} in {assets_dir()}; bundled vehicles: {', '.join(known)}")
+    return path
+
+
+def bundled_scenarios() -> list[Path]:
+    """The bundled scenario files, sorted by name."""
+    return sorted(scenarios_dir().glob("*.toml"))

@@ -1,0 +1,68 @@
+"""Typed exceptions of quadsim; every message says how to fix the problem.
+
+The command line turns a :class:`QuadsimError` into one line on stderr and exit
+code 2 (bad input) or 1 (a run that did not finish), never a traceback.
+"""
+
+from __future__ import annotations
+
+
+class QuadsimError(Exception):
+    """Base class of every error quadsim raises on purpose."""
+
+
+class ConfigError(QuadsimError, ValueError):
+    """A scenario, an override or a gain is malformed or out of range.
+
+    Args:
+      message: what is wrong and how to fix it.
+      source: the file (or ``--set``) the value came from, if known.
+      field: the dotted path of the offending field, if known.
+    """
+
+    def __init__(self, message: str, *, source: str | None = None, field: str | None = None):
+        self.message = message
+        self.source = source
+        self.field = field
+        super().__init__(self._render())
+
+    def _render(self) -> str:
+        parts = [p for p in (self.source, self.field) if p]
+        return ": ".join([*parts, self.message])
+
+    def located(self, *, source: str | None = None, field_prefix: str | None = None) -> ConfigError:
+        """Return a copy that also names the file and the enclosing field.
+
+        Args:
+          source: file name to report, kept if this error already has one.
+          field_prefix: dotted path prepended to this error's field.
+        """
+        field = self.field
+        if field_prefix:
+            field = f"{field_prefix}.{field}" if field else field_prefix
+        return ConfigError(self.message, source=self.source or source, field=field)
+
+
+class ExpressionError(ConfigError):
+    """An expression of t is malformed, not allowed, or evaluates to a non-finite value."""
+
+
+class AssetError(QuadsimError, FileNotFoundError):
+    """A model file is missing or lacks an element quadsim needs."""
+
+
+class SimulationDiverged(QuadsimError, RuntimeError):
+    """The simulation left the region where its results mean anything.
+
+    Args:
+      message: what went wrong, as a sentence.
+      time: simulation time at which it was detected, s.
+    """
+
+    def __init__(self, message: str, time: float):
+        self.time = time
+        super().__init__(f"{message} at t = {time:.3f} s")
+
+
+class RenderError(QuadsimError, RuntimeError):
+    """Offscreen rendering is impossible on this machine; the message names what to install."""

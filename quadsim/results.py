@@ -1,0 +1,111 @@
+"""The record of one closed-loop run: time-indexed arrays, saved and loaded as ``.npz``."""
+
+from __future__ import annotations
+
+import dataclasses
+import enum
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+
+class Status(enum.Enum):
+    """How a run ended; the value is what ``metrics.json`` says."""
+
+    COMPLETED = "completed"
+    DIVERGED = "diverged"
+
+
+@dataclass(frozen=True)
+class SimResult:
+    """Every control tick of a run, as arrays with one row per tick.
+
+    Row k holds the state measured at ``time[k]`` and the command computed from it,
+    which is then held over ``[time[k], time[k] + control_period)``.
+
+    Attributes:
+      scenario: scenario name.
+      controller: controller name.
+      status: completed, or diverged (then ``reason`` says why).
+      reason: a sentence naming the cause and time of divergence, else None.
+      end_time: simulation time reached, s.
+      control_period: s.
+      time: tick times, s, shape (n,).
+      position: centre of mass, world, m, shape (n, 3).
+      velocity: world, m/s, shape (n, 3).
+      quaternion: body to world (w, x, y, z), shape (n, 4).
+      omega_body: angular velocity, body frame, rad/s, shape (n, 3).
+      euler: roll, pitch, yaw (unwrapped), rad, shape (n, 3).
+      reference_position: desired position, world, m, shape (n, 3).
+      reference_yaw: desired yaw, rad, shape (n,).
+      thrust: collective thrust, N, shape (n,).
+      moment: body moments about x, y, z, N·m, shape (n, 3).
+      desired_attitude: roll, pitch, yaw asked of the attitude loop, rad, shape (n, 3).
+      d_hat: observer estimate on roll, pitch, yaw, rad/s², shape (n, 3); NaN without observer.
+      sliding_position: S_x, S_y, S_z, m/s, shape (n, 3); NaN where not defined.
+      sliding_attitude: S_roll, S_pitch, S_yaw, rad/s, shape (n, 3); NaN where not defined.
+      disturbance_angular_acceleration: injected, roll/pitch/yaw channels, rad/s², shape (n, 3).
+      disturbance_force: injected, world frame, N, shape (n, 3).
+    """
+
+    scenario: str
+    controller: str
+    status: Status
+    reason: str | None
+    end_time: float
+    control_period: float
+    time: np.ndarray
+    position: np.ndarray
+    velocity: np.ndarray
+    quaternion: np.ndarray
+    omega_body: np.ndarray
+    euler: np.ndarray
+    reference_position: np.ndarray
+    reference_yaw: np.ndarray
+    thrust: np.ndarray
+    moment: np.ndarray
+    desired_attitude: np.ndarray
+    d_hat: np.ndarray
+    sliding_position: np.ndarray
+    sliding_attitude: np.ndarray
+    disturbance_angular_acceleration: np.ndarray
+    disturbance_force: np.ndarray
+
+    @property
+    def completed(self) -> bool:
+        """Whether the run reached the end of its scenario."""
+        return self.status is Status.COMPLETED
+
+    @property
+    def position_error(self) -> np.ndarray:
+        """Position minus reference, world, m, shape (n, 3)."""
+        return self.position - self.reference_position
+
+    def save(self, path: Path) -> None:
+        """Write the run to a compressed ``.npz`` file."""
+        arrays = {}
+        for f in dataclasses.fields(self):
+            value = getattr(self, f.name)
+            arrays[f.name] = np.asarray(value.value if isinstance(value, Status) else "" if value is None else value)
+        np.savez_compressed(path, **arrays)
+
+    @classmethod
+    def load(cls, path: Path) -> SimResult:
+        """Read a run written by :meth:`save`."""
+        with np.load(path) as data:
+            values = {name: data[name] for name in data.files}
+        kwargs = {}
+        for f in dataclasses.fields(cls):
+            value = values[f.name]
+            if f.name == "status":
+                kwargs[f.name] = Status(str(value))
+            elif f.name in ("scenario", "controller"):
+                kwargs[f.name] = str(value)
+            elif f.name == "reason":
+                kwargs[f.name] = str(value) or None
+            elif value.ndim == 0:
+                kwargs[f.name] = float(value)
+            else:
+                kwargs[f.name] = value
+        return cls(**kwargs)

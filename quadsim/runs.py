@@ -1,0 +1,118 @@
+"""Run a scenario with a controller, score it, and write its outputs."""
+
+from __future__ import annotations
+
+import json
+import os
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from controllers import make_controller
+from quadsim import assets
+from quadsim.metrics import ExpectationResult, Metrics, check_expectations, compute_metrics
+from quadsim.plant import MujocoQuadPlant
+from quadsim.results import SimResult, Status
+from quadsim.scenario import Scenario
+from quadsim.simulate import simulate
+
+
+@dataclass(frozen=True)
+class RunOutcome:
+    """A finished run with its metrics and checked bounds.
+
+    Attributes:
+      scenario: the scenario it ran.
+      controller: controller name.
+      result: the recorded run.
+      metrics: its metrics.
+      expectations: the scenario's bounds, checked.
+      wall_time: wall-clock time of the simulation, s.
+    """
+
+    scenario: Scenario
+    controller: str
+    result: SimResult
+    metrics: Metrics
+    expectations: list[ExpectationResult]
+    wall_time: float
+
+    @property
+    def ok(self) -> bool:
+        """Completed and within every bound."""
+        return self.result.completed and all(e.ok for e in self.expectations)
+
+    def as_dict(self) -> dict:
+        """The ``metrics.json`` document."""
+        return {
+            "scenario": self.scenario.name,
+            "controller": self.controller,
+            "status": self.result.status.value,
+            "end_time": self.result.end_time,
+            "reason": self.result.reason,
+            "metrics": self.metrics.as_dict(),
+            "expect": {e.metric: {"bound": e.bound, "value": e.value, "ok": e.ok} for e in self.expectations},
+            "ok": self.ok,
+            "seed": self.scenario.seed,
+            "overrides": list(self.scenario.overrides),
+            "gains": _jsonable(self.scenario.controller(self.controller).gains),
+            "wall_time": self.wall_time,
+        }
+
+
+def run_scenario(scenario: Scenario, controller: str) -> RunOutcome:
+    """Simulate a scenario with one controller and compute its metrics.
+
+    Args:
+      scenario: a validated scenario.
+      controller: a registry name; its gains come from the scenario (defaults otherwise).
+
+    Raises:
+      ConfigError: the controller is not registered.
+    """
+    choice = scenario.controller(controller)
+    with MujocoQuadPlant(scenario.timestep, scenario.plant, assets.scene_path(scenario.vehicle)) as plant:
+        law = make_controller(choice.name, choice.gains, plant.nominal_params, scenario.control_period)
+        start = time.perf_counter()
+        result = simulate(
+            plant, law, scenario.reference, scenario.disturbances, scenario.initial, scenario.duration,
+            scenario.control_period, limits=scenario.limits, scenario=scenario.name, controller_name=choice.name,
+        )  # fmt: skip
+        wall = time.perf_counter() - start
+    metrics = compute_metrics(result, scenario.metrics.transient, scenario.metrics.settle_band)
+    return RunOutcome(scenario, choice.name, result, metrics, check_expectations(metrics, dict(scenario.expect)), wall)
+
+
+def run_directory(out: Path, scenario: Scenario, controller: str) -> Path:
+    """``OUT/<scenario>__<controller>``, where a run's files go."""
+    return Path(out) / f"{scenario.name}__{controller}"
+
+
+def write_outcome(outcome: RunOutcome, directory: Path) -> None:
+    """Write ``metrics.json`` and ``result.npz`` into ``directory`` (created), each atomically."""
+    directory.mkdir(parents=True, exist_ok=True)
+    write_atomically(directory / "metrics.json", json.dumps(outcome.as_dict(), indent=2, allow_nan=False) + "\n")
+    tmp = directory / ".result.npz.tmp.npz"
+    outcome.result.save(tmp)
+    os.replace(tmp, directory / "result.npz")
+
+
+def write_atomically(path: Path, text: str) -> None:
+    """Write text to ``path`` through a temporary file and a rename, so readers never see half a file."""
+    tmp = path.with_name(f".{path.name}.tmp")
+    tmp.write_text(text, encoding="utf-8")
+    os.replace(tmp, path)
+
+
+def _jsonable(value):
+    if hasattr(value, "__dataclass_fields__"):
+        return {k: _jsonable(getattr(value, k)) for k in value.__dataclass_fields__}
+    if isinstance(value, (tuple, list, np.ndarray)):
+        return [_jsonable(v) for v in value]
+    if isinstance(value, Status):
+        return value.value
+    if isinstance(value, float):
+        return value if np.isfinite(value) else None
+    return value

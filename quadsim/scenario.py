@@ -1,0 +1,558 @@
+"""Scenario files: TOML parsed with ``tomllib``, overridden by ``--set``, validated into typed objects.
+
+This is the one place that turns names into components: controller names into
+gains, disturbance kinds into disturbance objects, expressions into references.
+Every problem raises :class:`ConfigError` naming the file and the dotted field
+(``disturbance.0.roll``), with a message that says how to fix it.
+"""
+
+from __future__ import annotations
+
+import copy
+import math
+import re
+import tomllib
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from controllers import REGISTRY, resolve_gains
+from quadsim import assets
+from quadsim.disturbances import AttitudeDisturbance, Disturbance, ForceDisturbance, RandomForceDisturbance
+from quadsim.errors import ConfigError
+from quadsim.expressions import parse_expression
+from quadsim.metrics import SCALAR_METRICS
+from quadsim.references import ExpressionReference
+from quadsim.simulate import Limits, substeps
+from quadsim.types import InitialCondition, PlantOverrides
+
+DEFAULT_SCENARIO = "paper_table2"
+_NAME = re.compile(r"^[A-Za-z0-9][A-Za-z0-9_.-]{0,63}$")
+_MAX_DURATION = 3600.0
+_MAX_TICKS = 50_000_000
+
+
+@dataclass(frozen=True)
+class ControllerChoice:
+    """A controller a scenario runs, with its validated gains.
+
+    Attributes:
+      name: registry name.
+      gains: the controller's gains dataclass, defaults plus the scenario's overrides.
+      overrides: the overrides as written, by gain name.
+    """
+
+    name: str
+    gains: Any
+    overrides: Mapping[str, Any]
+
+
+@dataclass(frozen=True)
+class MetricsConfig:
+    """How metrics are computed.
+
+    Attributes:
+      transient: start of the RMSE and maximum window, s.
+      settle_band: half-width of the settling band on the position-error norm, m.
+    """
+
+    transient: float = 2.0
+    settle_band: float = 0.05
+
+
+@dataclass(frozen=True)
+class VideoConfig:
+    """Offscreen video settings.
+
+    Attributes:
+      fps: frames per second of the video (sim time).
+      width, height: frame size, pixels.
+      camera: MJCF camera name.
+    """
+
+    fps: int = 30
+    width: int = 640
+    height: int = 480
+    camera: str = "track"
+
+
+@dataclass(frozen=True)
+class Scenario:
+    """A validated scenario.
+
+    Attributes:
+      name: used in output paths.
+      description: free text.
+      source: the file it came from (None if built in code).
+      text: the TOML as written (before overrides), for recordings.
+      overrides: the ``--set`` assignments applied, as written.
+      duration: simulated time, s.
+      timestep: physics step, s.
+      control_period: control period, s (a whole multiple of the time step).
+      seed: root seed of every random component.
+      controllers: controllers to run by default, with their gains.
+      vehicle: asset folder of the vehicle.
+      initial: start state.
+      reference: desired trajectory.
+      disturbances: injected disturbances.
+      plant: physical-parameter overrides of the simulated vehicle.
+      metrics: metric settings.
+      expect: upper bounds by metric name.
+      limits: divergence limits.
+      video: offscreen video settings.
+    """
+
+    name: str
+    description: str
+    source: Path | None
+    text: str
+    overrides: tuple[str, ...]
+    duration: float
+    timestep: float
+    control_period: float
+    seed: int
+    controllers: tuple[ControllerChoice, ...]
+    vehicle: str
+    initial: InitialCondition
+    reference: ExpressionReference
+    disturbances: tuple[Disturbance, ...]
+    plant: PlantOverrides
+    metrics: MetricsConfig
+    expect: Mapping[str, float]
+    limits: Limits
+    video: VideoConfig
+    raw: Mapping[str, Any] = field(repr=False, default_factory=dict)
+
+    def controller(self, name: str) -> ControllerChoice:
+        """The named controller with this scenario's gains for it (defaults if it sets none).
+
+        Raises:
+          ConfigError: the name is not registered.
+        """
+        for choice in self.controllers:
+            if choice.name == name:
+                return choice
+        overrides = _controller_tables(self.raw).get(name, {})
+        return ControllerChoice(name, resolve_gains(name, overrides), overrides)
+
+
+# --------------------------------------------------------------------------------------
+# Loading
+
+
+def resolve_scenario_path(name_or_path: str | Path | None) -> Path:
+    """Find a scenario file: a path, or the name of a bundled scenario (``hover``).
+
+    Raises:
+      ConfigError: nothing by that name; the message lists the bundled scenarios.
+    """
+    if name_or_path is None:
+        name_or_path = DEFAULT_SCENARIO
+    path = Path(name_or_path)
+    if path.is_file():
+        return path
+    bundled = {p.stem: p for p in assets.bundled_scenarios()}
+    for key in (str(name_or_path), path.stem):
+        if key in bundled and (path.suffix in ("", ".toml")) and len(path.parts) <= 2:
+            return bundled[key]
+    raise ConfigError(
+        f"no scenario file {str(name_or_path)!r}; give a path or a bundled name: {', '.join(bundled)}",
+        source=str(name_or_path),
+    )
+
+
+def load_scenario(name_or_path: str | Path | None = None, overrides: Sequence[str] = ()) -> Scenario:
+    """Read, override and validate a scenario file.
+
+    Args:
+      name_or_path: a TOML path or a bundled scenario's name; None for the paper scenario.
+      overrides: ``KEY=VALUE`` assignments; KEY is a dotted path (``disturbance.0.roll``),
+        VALUE a TOML value (bare text is taken as a string).
+
+    Raises:
+      ConfigError: the file or an override is malformed; the message names file and field.
+    """
+    path = resolve_scenario_path(name_or_path)
+    source = str(path)
+    try:
+        text = path.read_text(encoding="utf-8")
+    except (OSError, UnicodeDecodeError) as exc:
+        raise ConfigError(f"cannot read the file ({exc})", source=source) from None
+    try:
+        raw = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        raise ConfigError(f"not valid TOML ({exc})", source=source) from None
+    return scenario_from_mapping(raw, source=source, text=text, overrides=overrides, path=path)
+
+
+def scenario_from_mapping(
+    raw: Mapping[str, Any],
+    *,
+    source: str = "<scenario>",
+    text: str = "",
+    overrides: Sequence[str] = (),
+    path: Path | None = None,
+) -> Scenario:
+    """Validate a scenario given as a mapping (the parsed TOML).
+
+    Args:
+      raw: the parsed TOML.
+      source: name used in error messages.
+      text: the TOML text, kept for recordings.
+      overrides: ``KEY=VALUE`` assignments applied before validation.
+      path: the file, if any.
+    """
+    data = copy.deepcopy(dict(raw))
+    overridden: list[str] = []
+    for assignment in overrides:
+        key = apply_override(data, assignment, source)
+        overridden.append(key)
+    try:
+        return _validate(data, source, text, tuple(overrides), path)
+    except ConfigError as exc:
+        if exc.field and any(exc.field == k or exc.field.startswith(k + ".") or k.startswith(exc.field + ".")
+                             for k in overridden):  # fmt: skip
+            raise ConfigError(exc.message, source=source, field=f"{exc.field} (from --set)") from None
+        raise exc.located(source=source) from None
+
+
+def apply_override(data: dict[str, Any], assignment: str, source: str) -> str:
+    """Apply one ``KEY=VALUE`` assignment in place and return the key.
+
+    Raises:
+      ConfigError: no ``=``, an empty key, or a path that does not fit the file.
+    """
+    key, sep, value_text = assignment.partition("=")
+    key = key.strip()
+    where = f"--set {assignment}"
+    if not sep or not key:
+        raise ConfigError("expected KEY=VALUE, for example --set duration=3", source=where)
+    value = parse_override_value(value_text.strip())
+    parts = key.split(".")
+    if any(not p for p in parts):
+        raise ConfigError(f"malformed key {key!r}; use a dotted path such as disturbance.0.roll", source=where)
+    if parts[0] == "controllers" and len(parts) > 1:
+        data["controllers"] = _controller_tables(data)
+    node: Any = data
+    for depth, part in enumerate(parts[:-1]):
+        here = ".".join(parts[: depth + 1])
+        if isinstance(node, list):
+            node = node[_list_index(node, part, here, where)]
+        elif isinstance(node, dict):
+            if part not in node:
+                node[part] = {}
+            node = node[part]
+        else:
+            raise ConfigError(f"{here} is a value, not a table; it has no field {parts[depth + 1]!r}", source=where)
+    last = parts[-1]
+    if isinstance(node, list):
+        node[_list_index(node, last, key, where)] = value
+    elif isinstance(node, dict):
+        node[last] = value
+    else:
+        raise ConfigError(f"{'.'.join(parts[:-1])} is a value, not a table", source=where)
+    return key
+
+
+def parse_override_value(text: str) -> Any:
+    """A ``--set`` value as TOML (``3``, ``[1, 2, 3]``, ``true``, ``"x"``), else the bare text."""
+    try:
+        return tomllib.loads(f"value = {text}")["value"]
+    except tomllib.TOMLDecodeError:
+        return text
+
+
+def _list_index(node: list, part: str, here: str, where: str) -> int:
+    if not part.isdigit() or int(part) >= len(node):
+        raise ConfigError(f"{here}: there are {len(node)} entries; use an index from 0 to {len(node) - 1}",
+                          source=where)  # fmt: skip
+    return int(part)
+
+
+def _controller_tables(data: Mapping[str, Any]) -> dict[str, Any]:
+    # `controllers` is either a list of names or a table of name → gain overrides.
+    value = data.get("controllers", {})
+    if isinstance(value, list):
+        return {name: {} for name in value if isinstance(name, str)}
+    return dict(value) if isinstance(value, Mapping) else {}
+
+
+# --------------------------------------------------------------------------------------
+# Validation
+
+
+class _Table:
+    """Typed reads from one TOML table, remembering which keys were used."""
+
+    def __init__(self, data: Any, path: str):
+        if not isinstance(data, Mapping):
+            raise ConfigError(f"expected a table, got {_describe(data)}", field=path or None)
+        self.data, self.path, self.used = data, path, set()
+
+    def field(self, key: str) -> str:
+        return f"{self.path}.{key}" if self.path else key
+
+    def get(self, key: str, default: Any = ...) -> Any:
+        self.used.add(key)
+        if key not in self.data:
+            if default is ...:
+                raise ConfigError("missing required field", field=self.field(key))
+            return default
+        return self.data[key]
+
+    def number(self, key: str, default: Any = ..., *, minimum: float | None = None, positive: bool = False,
+               maximum: float | None = None) -> float:  # fmt: skip
+        return _number(self.get(key, default), self.field(key), minimum=minimum, positive=positive, maximum=maximum)
+
+    def integer(self, key: str, default: Any = ..., *, minimum: int = 0, maximum: int = 2**63 - 1) -> int:
+        value = self.get(key, default)
+        if isinstance(value, bool) or not isinstance(value, int):
+            raise ConfigError(f"expected a whole number, got {_describe(value)}", field=self.field(key))
+        if not minimum <= value <= maximum:
+            raise ConfigError(f"must be between {minimum} and {maximum}, got {value}", field=self.field(key))
+        return value
+
+    def string(self, key: str, default: Any = ...) -> str:
+        value = self.get(key, default)
+        if not isinstance(value, str):
+            raise ConfigError(f"expected a string, got {_describe(value)}", field=self.field(key))
+        return value
+
+    def vector(self, key: str, default: Any = ..., *, scalar_ok: bool = False, minimum: float | None = None,
+               positive: bool = False) -> tuple[float, float, float]:  # fmt: skip
+        value = self.get(key, default)
+        where = self.field(key)
+        if scalar_ok and not isinstance(value, (list, tuple)):
+            v = _number(value, where, minimum=minimum, positive=positive)
+            return (v, v, v)
+        if not isinstance(value, (list, tuple)) or len(value) != 3:
+            what = "a number or a list of 3 numbers" if scalar_ok else "a list of 3 numbers"
+            raise ConfigError(f"expected {what}, got {_describe(value)}", field=where)
+        return tuple(_number(v, f"{where}.{i}", minimum=minimum, positive=positive) for i, v in enumerate(value))  # type: ignore[return-value]
+
+    def expression(self, key: str, default: Any = "0"):
+        value = self.get(key, default)
+        try:
+            return parse_expression(value)
+        except ConfigError as exc:
+            raise ConfigError(exc.message, field=self.field(key)) from None
+
+    def finish(self) -> None:
+        unknown = [k for k in self.data if k not in self.used]
+        if unknown:
+            valid = ", ".join(sorted(self.used))
+            raise ConfigError(f"unknown field; valid fields here are {valid}", field=self.field(unknown[0]))
+
+
+def _describe(value: Any) -> str:
+    if isinstance(value, Mapping):
+        return "a table"
+    if isinstance(value, list):
+        return f"a list of {len(value)}"
+    return f"{type(value).__name__} {value!r}"
+
+
+def _number(value: Any, where: str, *, minimum: float | None = None, positive: bool = False,
+            maximum: float | None = None) -> float:  # fmt: skip
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        raise ConfigError(f"expected a number, got {_describe(value)}", field=where)
+    value = float(value)
+    if not math.isfinite(value):
+        raise ConfigError(f"expected a finite number, got {value}", field=where)
+    if positive and value <= 0:
+        raise ConfigError(f"must be > 0, got {value:g}", field=where)
+    if minimum is not None and value < minimum:
+        raise ConfigError(f"must be ≥ {minimum:g}, got {value:g}", field=where)
+    if maximum is not None and value > maximum:
+        raise ConfigError(f"must be ≤ {maximum:g}, got {value:g}", field=where)
+    return value
+
+
+def _validate(data: dict[str, Any], source: str, text: str, overrides: tuple[str, ...], path: Path | None) -> Scenario:
+    top = _Table(data, "")
+    name = top.string("name")
+    if not _NAME.match(name):
+        raise ConfigError(
+            "use 1–64 letters, digits, '-', '_' or '.', starting with a letter or digit (it names output folders)",
+            field="name",
+        )
+    description = top.string("description", "")
+    duration = top.number("duration", positive=True, maximum=_MAX_DURATION)
+    timestep = top.number("timestep", 0.001, positive=True, maximum=0.1)
+    control_period = top.number("control_period", timestep, positive=True, maximum=1.0)
+    substeps(control_period, timestep)
+    if duration / control_period > _MAX_TICKS:
+        raise ConfigError(f"{duration / control_period:.3g} control ticks; at most {_MAX_TICKS:g}", field="duration")
+    seed = top.integer("seed", 0)
+    vehicle = top.string("vehicle", "quadcopter")
+    try:
+        assets.scene_path(vehicle)
+    except FileNotFoundError as exc:
+        raise ConfigError(str(exc), field="vehicle") from None
+
+    controllers = _controllers(top.get("controllers", ["eso-dsmc"]))
+    initial = _initial(top.get("initial", {}))
+    reference = _reference(top.get("reference", {}))
+    disturbances = _disturbances(top.get("disturbance", []), seed)
+    plant = _plant(top.get("plant", {}))
+    metrics = _metrics(top.get("metrics", {}))
+    expect = _expect(top.get("expect", {}))
+    limits = _limits(top.get("limits", {}))
+    video = _video(top.get("video", {}))
+    top.finish()
+    return Scenario(
+        name=name, description=description, source=path, text=text, overrides=overrides, duration=duration,
+        timestep=timestep, control_period=control_period, seed=seed, controllers=controllers, vehicle=vehicle,
+        initial=initial, reference=reference, disturbances=disturbances, plant=plant, metrics=metrics,
+        expect=expect, limits=limits, video=video, raw=data,
+    )  # fmt: skip
+
+
+def _controllers(value: Any) -> tuple[ControllerChoice, ...]:
+    if isinstance(value, list):
+        if not value:
+            raise ConfigError("list at least one controller", field="controllers")
+        tables: dict[str, Any] = {}
+        for i, name in enumerate(value):
+            if not isinstance(name, str):
+                raise ConfigError(f"expected a controller name, got {_describe(name)}", field=f"controllers.{i}")
+            tables[name] = {}
+    elif isinstance(value, Mapping):
+        tables = dict(value)
+        if not tables:
+            raise ConfigError("list at least one controller", field="controllers")
+    else:
+        raise ConfigError("expected a list of names or a table of [controllers.NAME] gains", field="controllers")
+    choices = []
+    for name, overrides in tables.items():
+        where = f"controllers.{name}"
+        if name not in REGISTRY:
+            raise ConfigError(f"unknown controller {name!r}; registered controllers: {', '.join(REGISTRY)}",
+                              field=where)  # fmt: skip
+        if not isinstance(overrides, Mapping):
+            raise ConfigError(f"expected a table of gains, got {_describe(overrides)}", field=where)
+        try:
+            gains = resolve_gains(name, overrides)
+        except ConfigError as exc:
+            raise exc.located(field_prefix=where) from None
+        choices.append(ControllerChoice(name, gains, dict(overrides)))
+    return tuple(choices)
+
+
+def _initial(value: Any) -> InitialCondition:
+    t = _Table(value, "initial")
+    initial = InitialCondition(
+        position=t.vector("position", [0.0, 0.0, 0.0]),
+        velocity=t.vector("velocity", [0.0, 0.0, 0.0]),
+        attitude=t.vector("attitude", [0.0, 0.0, 0.0]),
+        angular_velocity=t.vector("angular_velocity", [0.0, 0.0, 0.0]),
+    )
+    if not all(abs(a) < math.pi / 2 for a in initial.attitude[:2]):
+        raise ConfigError("roll and pitch must lie within ±π/2 rad", field="initial.attitude")
+    t.finish()
+    return initial
+
+
+def _reference(value: Any) -> ExpressionReference:
+    t = _Table(value, "reference")
+    reference = ExpressionReference(t.expression("x"), t.expression("y"), t.expression("z"), t.expression("yaw"))
+    t.finish()
+    return reference
+
+
+_DISTURBANCE_KINDS = ("attitude", "force", "random-force")
+
+
+def _disturbances(value: Any, seed: int) -> tuple[Disturbance, ...]:
+    if isinstance(value, Mapping):
+        value = [value]
+    if not isinstance(value, list):
+        raise ConfigError("expected [[disturbance]] entries", field="disturbance")
+    out: list[Disturbance] = []
+    for i, entry in enumerate(value):
+        t = _Table(entry, f"disturbance.{i}")
+        kind = t.string("kind")
+        start = t.number("start", -math.inf) if "start" in t.data else -math.inf
+        end = t.number("end") if "end" in t.data else math.inf
+        t.used.update(("start", "end"))
+        if end <= start:
+            raise ConfigError(f"end ({end:g} s) must be after start ({start:g} s)", field=t.field("end"))
+        if kind == "attitude":
+            out.append(
+                AttitudeDisturbance(start, end, t.expression("roll"), t.expression("pitch"), t.expression("yaw"))
+            )
+        elif kind == "force":
+            out.append(ForceDisturbance(start, end, t.expression("x"), t.expression("y"), t.expression("z")))
+        elif kind == "random-force":
+            sigma = t.vector("sigma", scalar_ok=True, minimum=0.0)
+            hold = t.number("hold", 0.1, positive=True)
+            out.append(RandomForceDisturbance(max(start, 0.0), end, sigma, hold, seed=_entry_seed(seed, i)))
+        else:
+            raise ConfigError(f"unknown kind {kind!r}; use one of {', '.join(_DISTURBANCE_KINDS)}",
+                              field=t.field("kind"))  # fmt: skip
+        t.finish()
+    return tuple(out)
+
+
+def _entry_seed(seed: int, index: int) -> int:
+    # A child seed per entry, so adding an entry does not change the others' draws.
+    return int(np.random.SeedSequence([seed, index]).generate_state(1)[0])
+
+
+def _plant(value: Any) -> PlantOverrides:
+    t = _Table(value, "plant")
+    plant = PlantOverrides(
+        mass=t.number("mass", positive=True) if "mass" in t.data else None,
+        inertia=t.vector("inertia", scalar_ok=True, positive=True) if "inertia" in t.data else None,
+        translational_drag=t.vector("translational_drag", scalar_ok=True, minimum=0.0)
+        if "translational_drag" in t.data
+        else None,
+        rotational_drag=t.vector("rotational_drag", scalar_ok=True, minimum=0.0)
+        if "rotational_drag" in t.data
+        else None,
+    )
+    t.used.update(("mass", "inertia", "translational_drag", "rotational_drag"))
+    t.finish()
+    return plant
+
+
+def _metrics(value: Any) -> MetricsConfig:
+    t = _Table(value, "metrics")
+    config = MetricsConfig(t.number("transient", 2.0, minimum=0.0), t.number("settle_band", 0.05, positive=True))
+    t.finish()
+    return config
+
+
+def _expect(value: Any) -> dict[str, float]:
+    t = _Table(value, "expect")
+    bounds = {}
+    for key in list(t.data):
+        if key not in SCALAR_METRICS:
+            raise ConfigError(f"unknown metric; bounds can be set on {', '.join(SCALAR_METRICS)}", field=t.field(key))
+        bounds[key] = t.number(key, minimum=0.0)
+    return bounds
+
+
+def _limits(value: Any) -> Limits:
+    t = _Table(value, "limits")
+    limits = Limits(
+        max_position_error=t.number("max_position_error", Limits().max_position_error, positive=True),
+        max_tilt=t.number("max_tilt", Limits().max_tilt, positive=True, maximum=math.radians(89.0)),
+    )
+    t.finish()
+    return limits
+
+
+def _video(value: Any) -> VideoConfig:
+    t = _Table(value, "video")
+    config = VideoConfig(
+        fps=t.integer("fps", 30, minimum=1, maximum=240),
+        width=t.integer("width", 640, minimum=16, maximum=4096),
+        height=t.integer("height", 480, minimum=16, maximum=4096),
+        camera=t.string("camera", "track"),
+    )
+    t.finish()
+    return config

@@ -1,0 +1,68 @@
+"""Plain-text tables of run outcomes and of the registries, for the terminal."""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from dataclasses import fields
+
+from controllers import REGISTRY
+from quadsim.runs import RunOutcome
+
+_COLUMNS = (
+    ("controller", "controller", None),
+    ("status", "status", None),
+    ("pos RMSE [m]", "position_rmse", "{:.4f}"),
+    ("max err [m]", "position_max_error", "{:.4f}"),
+    ("settle [s]", "settling_time", "{:.2f}"),
+    ("yaw RMSE [rad]", "yaw_rmse", "{:.4f}"),
+    ("max tilt [deg]", "max_tilt", "deg"),
+    ("d̂ RMSE [rad/s²]", "disturbance_estimate_rmse", "{:.3f}"),
+    ("TV thrust [N]", "thrust_total_variation", "{:.1f}"),
+    ("bounds", "bounds", None),
+)
+
+
+def _cell(outcome: RunOutcome, key: str, fmt: str | None) -> str:
+    if key == "controller":
+        return outcome.controller
+    if key == "status":
+        return outcome.result.status.value
+    if key == "bounds":
+        failed = [e.metric for e in outcome.expectations if not e.ok]
+        if not outcome.expectations:
+            return "-"
+        return "ok" if not failed else "MISSED " + ", ".join(failed)
+    value = getattr(outcome.metrics, key)
+    if value is None:
+        return "-"
+    if fmt == "deg":
+        return f"{math.degrees(value):.1f}"
+    return fmt.format(value) if fmt else str(value)
+
+
+def outcomes_table(outcomes: Sequence[RunOutcome]) -> str:
+    """One row per run: status, accuracy, attitude, observer, chattering, bounds."""
+    header = [c[0] for c in _COLUMNS]
+    rows = [[_cell(o, key, fmt) for _, key, fmt in _COLUMNS] for o in outcomes]
+    widths = [max(len(r[i]) for r in [header, *rows]) for i in range(len(header))]
+    lines = ["  ".join(h.ljust(w) for h, w in zip(header, widths))]
+    lines.append("  ".join("-" * w for w in widths))
+    lines += ["  ".join(c.ljust(w) for c, w in zip(r, widths)) for r in rows]
+    for o in outcomes:
+        if o.result.reason:
+            lines.append(f"{o.controller}: diverged: {o.result.reason}")
+    return "\n".join(lines)
+
+
+def controllers_listing() -> str:
+    """Every registered controller with its default gains."""
+    lines = []
+    for spec in REGISTRY.values():
+        lines.append(f"{spec.name}: {spec.summary}")
+        for f in fields(spec.default_gains):
+            value = getattr(spec.default_gains, f.name)
+            if isinstance(value, tuple) and len(set(value)) == 1:
+                value = value[0]
+            lines.append(f"    {f.name} = {value!r}")
+    return "\n".join(lines)

@@ -1,0 +1,154 @@
+"""Data that crosses module boundaries: vehicle parameters, state, reference.
+
+The per-tick records (:class:`VehicleState`, :class:`ReferenceSample`, and the
+controllers' output) are typed NamedTuples: immutable like frozen dataclasses,
+but built at tuple speed, and a list of them converts straight into an array.
+Everything else is a frozen dataclass.
+
+Frames: world is ENU with z up; body is FLU (x forward, y left, z up).
+Quaternions are ``(w, x, y, z)`` as in MuJoCo. Euler angles are ZYX: roll about
+body x, pitch about body y, yaw about world z, yaw unwrapped (continuous).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import NamedTuple
+
+import numpy as np
+
+
+@dataclass(frozen=True, slots=True)
+class VehicleParams:
+    """Rigid-body parameters of a quadcopter, as a controller's nominal model uses them.
+
+    Attributes:
+      mass: total mass, kg.
+      inertia: principal moments of inertia about body x, y, z, kg·m², shape (3,).
+      gravity: magnitude of gravitational acceleration, m/s².
+      translational_drag: linear drag K1, K2, K3 on world x, y, z velocity, N·s/m, shape (3,).
+      rotational_drag: linear drag on roll, pitch, yaw rate (the paper's l·K6, l·K4, K5),
+        N·m·s/rad, shape (3,).
+    """
+
+    mass: float
+    inertia: tuple[float, float, float]
+    gravity: float
+    translational_drag: tuple[float, float, float]
+    rotational_drag: tuple[float, float, float]
+
+    @property
+    def rotational_damping_rate(self) -> tuple[float, float, float]:
+        """The paper's a = l·K/I per attitude channel (roll, pitch, yaw), 1/s."""
+        return tuple(c / i for c, i in zip(self.rotational_drag, self.inertia))  # type: ignore[return-value]
+
+    @property
+    def translational_damping_rate(self) -> tuple[float, float, float]:
+        """The paper's K/m per position axis (x, y, z), 1/s."""
+        return tuple(k / self.mass for k in self.translational_drag)  # type: ignore[return-value]
+
+
+class VehicleState(NamedTuple):
+    """State of the vehicle at one instant (immutable).
+
+    A NamedTuple rather than a dataclass because the plant builds one per control
+    tick: it is as cheap as a tuple, and a run's log is just the list of them.
+
+    Attributes:
+      x, y, z: position of the centre of mass, world frame, m.
+      vx, vy, vz: velocity of the centre of mass, world frame, m/s.
+      qw, qx, qy, qz: attitude quaternion, body to world, (w, x, y, z).
+      omega_x, omega_y, omega_z: angular velocity, body frame, rad/s.
+      roll, pitch, yaw: ZYX Euler angles, rad; yaw is unwrapped.
+      roll_rate, pitch_rate, yaw_rate: time derivatives of the Euler angles, rad/s.
+    """
+
+    x: float = 0.0
+    y: float = 0.0
+    z: float = 0.0
+    vx: float = 0.0
+    vy: float = 0.0
+    vz: float = 0.0
+    qw: float = 1.0
+    qx: float = 0.0
+    qy: float = 0.0
+    qz: float = 0.0
+    omega_x: float = 0.0
+    omega_y: float = 0.0
+    omega_z: float = 0.0
+    roll: float = 0.0
+    pitch: float = 0.0
+    yaw: float = 0.0
+    roll_rate: float = 0.0
+    pitch_rate: float = 0.0
+    yaw_rate: float = 0.0
+
+    @property
+    def position(self) -> np.ndarray:
+        """Position, world frame, m, shape (3,)."""
+        return np.array([self.x, self.y, self.z])
+
+    @property
+    def euler(self) -> np.ndarray:
+        """Roll, pitch, yaw, rad, shape (3,)."""
+        return np.array([self.roll, self.pitch, self.yaw])
+
+
+class ReferenceSample(NamedTuple):
+    """Desired flat outputs at one instant (immutable).
+
+    Attributes:
+      x, y, z: desired position, world frame, m.
+      vx, vy, vz: its first time derivative, m/s.
+      ax, ay, az: its second time derivative, m/s².
+      yaw, yaw_rate, yaw_acceleration: desired yaw and its derivatives, rad, rad/s, rad/s².
+    """
+
+    x: float = 0.0
+    y: float = 0.0
+    z: float = 0.0
+    vx: float = 0.0
+    vy: float = 0.0
+    vz: float = 0.0
+    ax: float = 0.0
+    ay: float = 0.0
+    az: float = 0.0
+    yaw: float = 0.0
+    yaw_rate: float = 0.0
+    yaw_acceleration: float = 0.0
+
+
+@dataclass(frozen=True, slots=True)
+class InitialCondition:
+    """Where and how a run starts.
+
+    Attributes:
+      position: centre of mass, world frame, m, shape (3,).
+      velocity: linear velocity, world frame, m/s, shape (3,).
+      attitude: roll, pitch, yaw (ZYX), rad, shape (3,).
+      angular_velocity: angular velocity, body frame, rad/s, shape (3,).
+    """
+
+    position: tuple[float, float, float] = (0.0, 0.0, 1.0)
+    velocity: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    attitude: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    angular_velocity: tuple[float, float, float] = (0.0, 0.0, 0.0)
+
+
+@dataclass(frozen=True, slots=True)
+class PlantOverrides:
+    """Changes to the vehicle model's physical parameters; None keeps the MJCF value.
+
+    Controllers keep the nominal (unmodified) model, so these create model mismatch.
+
+    Attributes:
+      mass: total mass, kg.
+      inertia: principal moments of inertia about body x, y, z, kg·m², shape (3,).
+      translational_drag: K1, K2, K3 on world x, y, z velocity, N·s/m, shape (3,).
+      rotational_drag: drag on body roll, pitch, yaw rate (l·K6, l·K4, K5), N·m·s/rad, shape (3,).
+    """
+
+    mass: float | None = None
+    inertia: tuple[float, float, float] | None = None
+    translational_drag: tuple[float, float, float] | None = None
+    rotational_drag: tuple[float, float, float] | None = None
