@@ -57,12 +57,15 @@ class CommandFilter:
           command: raw command, in the unit of the filtered signal.
 
         Returns:
-          (value, first derivative per s, second derivative per s²) at this tick.
+          (value, first derivative per s, mean second derivative per s² over the coming period)
+          at this tick.
         """
         if self._fresh:
             self._x, self._v, self._fresh = command, 0.0, False
         x, v = self._x, self._v
-        acceleration = self.frequency * self.frequency * (command - x) - 2.0 * self.damping * self.frequency * v
         self._x = self._a11 * x + self._a12 * v + self._b1 * command
         self._v = self._a21 * x + self._a22 * v + self._b2 * command
-        return x, v, acceleration
+        # The mean acceleration over the period this command is held, so that
+        # v[k+1] = v[k] + a[k]·dt exactly. The instantaneous ω²(c − x) − 2ζω·v at the new
+        # command would add a bias of about ω²·dt·ċ/2 to every sample.
+        return x, v, (self._v - v) / self.dt

@@ -94,7 +94,7 @@ class Expression:
             if bad.any():
                 what = ("value", "first derivative", "second derivative")[order]
                 raise ExpressionError(
-                    f"{self.text!r}: {what} is not finite at t = {t[bad][0]:.6g} s; "
+                    f"{_short(self.text)}: {what} is not finite at t = {t[bad][0]:.6g} s; "
                     "keep the expression defined and bounded over the whole run"
                 )
         return jet  # type: ignore[return-value]
@@ -126,7 +126,7 @@ def parse_expression(text: str | float | int) -> Expression:
         tree = ast.parse(text.strip() or "0", mode="eval")
     except (SyntaxError, ValueError, RecursionError, MemoryError) as exc:
         msg = getattr(exc, "msg", None) or type(exc).__name__
-        raise ExpressionError(f"{text!r} is not a valid expression ({msg})") from None
+        raise ExpressionError(f"{_short(text)} is not a valid expression ({msg})") from None
     builder = _Builder(text)
     node, constant = builder.build(tree.body, depth=0)
     return Expression(text=text, constant=constant, _node=node)
@@ -140,7 +140,7 @@ class _Builder:
         self.nodes = 0
 
     def fail(self, why: str) -> ExpressionError:
-        return ExpressionError(f"{self.text!r}: {why}")
+        return ExpressionError(f"{_short(self.text)}: {why}")
 
     def build(self, node: ast.AST, depth: int) -> tuple[_Node, float | None]:
         self.nodes += 1
@@ -210,9 +210,10 @@ class _Builder:
         return _BINOPS[op](left, right), None
 
     def call(self, node: ast.Call, depth: int) -> tuple[_Node, float | None]:
-        if not isinstance(node.func, ast.Name) or node.func.id not in FUNCTIONS:
-            name = node.func.id if isinstance(node.func, ast.Name) else type(node.func).__name__
-            raise self.fail(f"function {name!r} is not allowed; allowed functions are {', '.join(FUNCTIONS)}")
+        if not isinstance(node.func, ast.Name):
+            raise self.fail(f"only the allowed functions may be called, by name ({', '.join(FUNCTIONS)})")
+        if node.func.id not in FUNCTIONS:
+            raise self.fail(f"function {node.func.id!r} is not allowed; allowed functions are {', '.join(FUNCTIONS)}")
         name = node.func.id
         if node.keywords:
             raise self.fail(f"{name}() takes no keyword arguments")
@@ -232,6 +233,10 @@ class _Builder:
                 return _power_constant(a, bc), None
             return _BINOPS["**"](a, b), None
         return _BINARY_FUNCS[name](a, b), None
+
+
+def _short(text: str) -> str:
+    return repr(text if len(text) <= 60 else text[:57] + "...")
 
 
 def _time(t: np.ndarray) -> Jet:

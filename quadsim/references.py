@@ -29,12 +29,12 @@ class ReferenceTrajectory:
     yaw_rate: np.ndarray
     yaw_acceleration: np.ndarray
 
-    def columns(self) -> list[list[float]]:
-        """The 12 signals in :class:`quadsim.types.ReferenceSample` slot order, as lists of floats."""
+    def rows(self) -> list[list[float]]:
+        """One list of 12 floats per sample, in :class:`quadsim.types.ReferenceSample` field order."""
         stacked = np.column_stack(
             [self.position, self.velocity, self.acceleration, self.yaw, self.yaw_rate, self.yaw_acceleration]
         )
-        return stacked.T.tolist()
+        return stacked.tolist()
 
 
 class Reference(Protocol):

@@ -403,12 +403,39 @@ def _validate(data: dict[str, Any], source: str, text: str, overrides: tuple[str
     limits = _limits(top.get("limits", {}))
     video = _video(top.get("video", {}))
     top.finish()
+    _check_finite_over_run(reference, disturbances, duration, timestep, control_period)
     return Scenario(
         name=name, description=description, source=path, text=text, overrides=overrides, duration=duration,
         timestep=timestep, control_period=control_period, seed=seed, controllers=controllers, vehicle=vehicle,
         initial=initial, reference=reference, disturbances=disturbances, plant=plant, metrics=metrics,
         expect=expect, limits=limits, video=video, raw=data,
     )  # fmt: skip
+
+
+def _check_finite_over_run(reference, disturbances, duration, timestep, control_period) -> None:
+    """Evaluate every expression on the grid the run will use, so none fails half-way through."""
+    ticks = round(duration / control_period)
+    for name in ("x", "y", "z", "yaw"):
+        _check_expression(getattr(reference, name), f"reference.{name}", 0, ticks, control_period)
+    steps = ticks * substeps(control_period, timestep)
+    for i, d in enumerate(disturbances):
+        # physics steps i·dt with start < i·dt ≤ end, as the plant samples them
+        first = max(0, math.floor(d.start / timestep) + 1) if math.isfinite(d.start) else 0
+        last = min(steps - 1, math.floor(d.end / timestep)) if math.isfinite(d.end) else steps - 1
+        for name in ("roll", "pitch", "yaw", "x", "y", "z"):
+            expr = getattr(d, name, None)
+            if expr is not None:
+                _check_expression(expr, f"disturbance.{i}.{name}", first, last + 1, timestep)
+
+
+def _check_expression(expr, where: str, first: int, stop: int, step: float) -> None:
+    if expr.constant is not None:
+        return
+    for start in range(first, stop, 200_000):  # chunks bound the memory of long runs
+        try:
+            expr.evaluate(np.arange(start, min(stop, start + 200_000)) * step)
+        except ConfigError as exc:
+            raise ConfigError(exc.message, field=where) from None
 
 
 def _controllers(value: Any) -> tuple[ControllerChoice, ...]:

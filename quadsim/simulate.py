@@ -9,6 +9,7 @@ arrays once per chunk, and the divergence limits are checked on those arrays.
 
 from __future__ import annotations
 
+import gc
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass
@@ -95,13 +96,17 @@ def simulate(
     log = _Log()
     status, reason, end_time = Status.COMPLETED, None, n_ticks * control_period
     read_state, update, apply, step = plant.read_state, controller.update, plant.apply_command, plant.step
+    # The loop makes two tuples per tick and no reference cycles; pausing the cyclic collector
+    # saves it from rescanning the growing record (about 0.8 µs per tick).
+    collecting = gc.isenabled()
+    gc.disable()
     try:
         for first in range(0, n_ticks, CHUNK_TICKS):
             ticks = np.arange(first, min(first + CHUNK_TICKS, n_ticks))
             tick_times = ticks * control_period
             trajectory = reference.sample(tick_times)
             # tuple.__new__ mapped in C builds the NamedTuples without a Python call each.
-            references = list(map(_new_tuple, repeat(ReferenceSample), zip(*trajectory.columns())))
+            references = list(map(_new_tuple, repeat(ReferenceSample), trajectory.rows()))
             physics_times = ((ticks[:, None] * n_sub + np.arange(n_sub)) * dt).ravel()
             dist = sample_disturbances(disturbances, physics_times)
             dist_rows = _disturbance_rows(dist, len(ticks), n_sub)
@@ -130,6 +135,9 @@ def simulate(
     except SimulationDiverged as exc:
         status, reason, end_time = Status.DIVERGED, str(exc), exc.time
         log.truncate(round(exc.time / control_period))
+    finally:
+        if collecting:
+            gc.enable()
     return log.result(scenario, controller_name, status, reason, end_time, control_period)
 
 

@@ -1,0 +1,100 @@
+"""quadsim benchmarks: ``python bench/bench.py [--only NAME ...]``; writes bench/results.json.
+
+Each benchmark takes the best of several repeats (the least disturbed by other load)
+and reports it beside its reference measured in the same run.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import platform
+import time
+from collections.abc import Callable
+from pathlib import Path
+
+import mujoco
+import numpy as np
+
+from controllers import make_controller
+from quadsim.metrics import compute_metrics
+from quadsim.plant import MujocoQuadPlant
+from quadsim.scenario import load_scenario
+from quadsim.simulate import simulate
+
+HERE = Path(__file__).parent
+REPEATS = 7
+
+
+def best_of(fn: Callable[[], object], repeats: int = REPEATS) -> float:
+    """Smallest wall time of ``repeats`` calls, s."""
+    times = []
+    for _ in range(repeats):
+        start = time.perf_counter()
+        fn()
+        times.append(time.perf_counter() - start)
+    return min(times)
+
+
+def bench_single_run(integrator: str = "Euler") -> dict:
+    """µs per physics step of the paper scenario with eso-dsmc and metrics, beside bare mj_step."""
+    scenario = load_scenario("paper_table2")
+    steps = round(scenario.duration / scenario.timestep)
+    with MujocoQuadPlant(scenario.timestep, scenario.plant) as plant:
+        plant.model.opt.integrator = getattr(mujoco.mjtIntegrator, f"mjINT_{integrator.upper()}")
+        law = make_controller("eso-dsmc", scenario.controller("eso-dsmc").gains, plant.nominal_params,
+                              scenario.control_period)  # fmt: skip
+        result = None
+
+        def closed_loop():
+            nonlocal result
+            result = simulate(plant, law, scenario.reference, scenario.disturbances, scenario.initial,
+                              scenario.duration, scenario.control_period)  # fmt: skip
+            compute_metrics(result, scenario.metrics.transient, scenario.metrics.settle_band)
+
+        model, data = plant.model, plant.data
+
+        def bare():
+            # The same model and trajectory start, hovering thrust, no Python controller.
+            plant.reset(scenario.initial)
+            data.ctrl[0] = 2.0 * 9.8
+            for _ in range(steps):
+                mujoco.mj_step(model, data)
+
+        loop = best_of(closed_loop) / steps * 1e6
+        raw = best_of(bare) / steps * 1e6
+        metrics = compute_metrics(result, scenario.metrics.transient, scenario.metrics.settle_band)
+    return {
+        "integrator": integrator,
+        "us_per_step_closed_loop": round(loop, 3),
+        "us_per_step_bare_mj_step": round(raw, 3),
+        "us_per_step_python": round(loop - raw, 3),
+        "position_rmse_m": metrics.position_rmse,
+        "target_us_per_step": 8.0,
+    }
+
+
+BENCHMARKS: dict[str, Callable[[], dict]] = {
+    "single_run": bench_single_run,
+    "integrators": lambda: {name: bench_single_run(name) for name in ("Euler", "implicitfast", "RK4")},
+}
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Run the selected benchmarks, print them and merge them into bench/results.json."""
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--only", nargs="*", choices=sorted(BENCHMARKS), help="run only these benchmarks")
+    parser.add_argument("--output", type=Path, default=HERE / "results.json")
+    args = parser.parse_args(argv)
+    results = json.loads(args.output.read_text()) if args.output.is_file() else {}
+    results["machine"] = {"python": platform.python_version(), "mujoco": mujoco.__version__,
+                          "numpy": np.__version__, "processor": platform.processor() or platform.machine()}  # fmt: skip
+    for name in args.only or list(BENCHMARKS):
+        results[name] = BENCHMARKS[name]()
+        print(f"{name}: {json.dumps(results[name], indent=2)}")
+    args.output.write_text(json.dumps(results, indent=2) + "\n")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -1,0 +1,28 @@
+"""Shared fixtures: the bundled scenarios' runs, a plant, a seeded generator."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from quadsim.plant import MujocoQuadPlant
+from quadsim.runs import RunOutcome, run_scenario
+from quadsim.scenario import load_scenario
+
+
+@pytest.fixture
+def rng() -> np.random.Generator:
+    return np.random.default_rng(12345)
+
+
+@pytest.fixture
+def plant():
+    with MujocoQuadPlant(0.001) as p:
+        yield p
+
+
+@pytest.fixture(scope="session")
+def paper_runs() -> dict[str, RunOutcome]:
+    """The paper scenario with each of the three registered controllers, run once per session."""
+    scenario = load_scenario("paper_table2")
+    return {name: run_scenario(scenario, name) for name in ("eso-dsmc", "dsmc", "pd")}

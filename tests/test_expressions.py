@@ -1,0 +1,91 @@
+"""Expressions of t: exact derivatives, and rejection of anything outside the whitelist."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from quadsim.errors import ExpressionError
+from quadsim.expressions import parse_expression
+
+T = np.linspace(0.1, 3.0, 57)
+
+CASES = [
+    ("cos(t)", lambda t: (np.cos(t), -np.sin(t), -np.cos(t))),
+    ("t + 2", lambda t: (t + 2, np.ones_like(t), np.zeros_like(t))),
+    ("pi/3", lambda t: (np.full_like(t, np.pi / 3), 0 * t, 0 * t)),
+    ("-8 - 2.4*sin(pi*t/4)", lambda t: (-8 - 2.4 * np.sin(np.pi * t / 4), -2.4 * np.pi / 4 * np.cos(np.pi * t / 4),
+                                        2.4 * (np.pi / 4) ** 2 * np.sin(np.pi * t / 4))),
+    ("t**3 - 2*t", lambda t: (t**3 - 2 * t, 3 * t**2 - 2, 6 * t)),
+    ("exp(-t)*sin(2*t)", lambda t: (np.exp(-t) * np.sin(2 * t),
+                                    np.exp(-t) * (2 * np.cos(2 * t) - np.sin(2 * t)),
+                                    np.exp(-t) * (-3 * np.sin(2 * t) - 4 * np.cos(2 * t)))),
+    ("1/(1 + t**2)", lambda t: (1 / (1 + t**2), -2 * t / (1 + t**2) ** 2, (6 * t**2 - 2) / (1 + t**2) ** 3)),
+    ("sqrt(t)", lambda t: (np.sqrt(t), 0.5 / np.sqrt(t), -0.25 * t**-1.5)),
+]  # fmt: skip
+
+
+@pytest.mark.parametrize(("text", "exact"), CASES)
+def test_jets_match_closed_forms(text, exact):
+    values = parse_expression(text).evaluate(T)
+    for got, want in zip(values, exact(T)):
+        np.testing.assert_allclose(got, want, rtol=1e-12, atol=1e-12)
+
+
+@pytest.mark.parametrize("text", [
+    "atan2(sin(t), cos(t) + 2)", "tanh(t - 1)", "log(1 + t)", "cosh(t)/sinh(t + 1)", "hypot(t, 1)", "2**t",
+    "t**t", "asin(t/4)", "acos(t/4)", "atan(t)", "tan(t/3)", "pow(t, 2.5)", "max(t, 1)*min(t, 2)",
+])  # fmt: skip
+def test_jets_match_finite_differences(text):
+    expr = parse_expression(text)
+    h = 1e-5
+    f, df, ddf = expr.evaluate(T)
+    fp, fm = expr.value(T + h), expr.value(T - h)
+    smooth = np.abs(T - 1) > 2 * h  # skip the kinks of min/max
+    smooth &= np.abs(T - 2) > 2 * h
+    np.testing.assert_allclose(df[smooth], ((fp - fm) / (2 * h))[smooth], rtol=1e-6, atol=1e-6)
+    np.testing.assert_allclose(ddf[smooth], ((fp - 2 * f + fm) / h**2)[smooth], rtol=1e-3, atol=1e-3)
+
+
+def test_constants_are_folded():
+    assert parse_expression("2*pi/4").constant == pytest.approx(np.pi / 2)
+    assert parse_expression(3).constant == 3.0
+    assert parse_expression("t").constant is None
+
+
+@pytest.mark.parametrize(("text", "why"), [
+    ("__import__('os').system('true')", "only the allowed functions may be called"),
+    ("__import__('os')", "'__import__' is not allowed"),
+    ("().__class__", "Attribute is not allowed"),
+    ("t.real", "Attribute is not allowed"),
+    ("[1, 2][0]", "not allowed"),
+    ("lambda: 1", "Lambda is not allowed"),
+    ("[x for x in (1,)]", "not allowed"),
+    ("'abc'", "only numbers"),
+    ("x + 1", "unknown name 'x'"),
+    ("open('f')", "function 'open' is not allowed"),
+    ("sin(t, 2)", "takes 1 argument"),
+    ("sin(x=t)", "keyword"),
+    ("9**9**9", "overflows"),
+    ("10**400", "overflows"),
+    ("1e999", "not finite"),
+    ("t**1000", "exponent 1000 is too large"),
+    ("log(-1)", "undefined"),
+    ("1/0", "undefined"),
+    ("t +", "not a valid expression"),
+    ("(" * 300 + "t" + ")" * 300, "at most 500"),
+    ("+".join(["t"] * 240), "too large|too deeply"),
+    ("sin(" * 40 + "t" + ")" * 40, "too deeply"),
+    ("True", "only numbers"),
+    ("t if t else 1", "IfExp is not allowed"),
+    ("t < 1", "Compare is not allowed"),
+])  # fmt: skip
+def test_rejections(text, why):
+    with pytest.raises(ExpressionError, match=why):
+        parse_expression(text)
+
+
+def test_non_finite_values_are_reported_with_the_time():
+    expr = parse_expression("log(t - 1)")
+    with pytest.raises(ExpressionError, match=r"not finite at t = 0\.1"):
+        expr.evaluate(T)

@@ -1,0 +1,171 @@
+"""Scenario files: every bundled one loads; every bad input gets one clear line and exit code 2."""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import pytest
+
+from quadsim import assets
+from quadsim.cli import main
+from quadsim.disturbances import AttitudeDisturbance
+from quadsim.errors import ConfigError
+from quadsim.scenario import load_scenario
+
+BASE = """
+name = "t"
+duration = 1.0
+timestep = 0.001
+control_period = 0.002
+controllers = ["eso-dsmc"]
+[initial]
+position = [0.0, 0.0, 1.0]
+[reference]
+z = "1"
+[[disturbance]]
+kind = "attitude"
+start = 0.2
+end = 0.5
+roll = "1"
+"""
+
+
+def write(tmp_path: Path, text: str) -> Path:
+    path = tmp_path / "s.toml"
+    path.write_text(text)
+    return path
+
+
+def test_every_bundled_scenario_loads():
+    names = [p.stem for p in assets.bundled_scenarios()]
+    assert {"paper_table2", "hover"} <= set(names)
+    for path in assets.bundled_scenarios():
+        load_scenario(path)
+
+
+def test_paper_scenario_is_the_paper():
+    s = load_scenario("paper_table2")
+    assert (s.duration, s.timestep, s.control_period) == (12.0, 0.001, 0.001)
+    assert s.initial.position == (2.0, 1.0, 0.0)
+    assert [c.name for c in s.controllers] == ["eso-dsmc", "pd"]
+    gains = s.controller("eso-dsmc").gains
+    assert gains.position_surface == (3.0,) * 3 and gains.position_epsilon == (2.0,) * 3
+    assert gains.position_eta == (5.0,) * 3 and gains.attitude_surface == (5.0,) * 3
+    assert (gains.attitude_alpha, gains.attitude_beta) == ((2.0,) * 3, (2.0,) * 3)
+    assert (gains.attitude_k1, gains.attitude_k2) == ((2.0,) * 3, (0.2,) * 3)
+    assert gains.switching == "tanh" and gains.boundary_layer == 1.0
+    first, second = s.disturbances
+    assert isinstance(first, AttitudeDisturbance) and (first.start, first.end) == (2.0, 6.0)
+    assert (first.roll.constant, first.pitch.constant, first.yaw.constant) == (-8.0, -8.0, 6.0)
+    t = 7.0
+    wave = 2.4 * math.sin(math.pi * t / 4)
+    assert second.roll.value([t])[0] == pytest.approx(-6 - wave)
+    assert second.pitch.value([t])[0] == pytest.approx(-8 - wave)
+    assert second.yaw.value([t])[0] == pytest.approx(6 + wave)
+    assert s.reference.yaw.constant == pytest.approx(math.pi / 3)
+
+
+def test_overrides_by_dotted_path(tmp_path):
+    path = write(tmp_path, BASE)
+    s = load_scenario(path, ["duration=3", "disturbance.0.roll=-10", "controllers.eso-dsmc.observer_gain=40",
+                             "reference.x=cos(t)", "initial.position=[1, 2, 3]"])  # fmt: skip
+    assert s.duration == 3.0
+    assert s.disturbances[0].roll.constant == -10.0
+    assert s.controller("eso-dsmc").gains.observer_gain == (40.0,) * 3
+    assert s.reference.x.text == "cos(t)"
+    assert s.initial.position == (1.0, 2.0, 3.0)
+
+
+BAD_FILES = [
+    ("unknown top-level key", BASE + "\nspeed = 3\n", r"speed: unknown field; valid fields here are"),
+    ("unknown nested key", BASE.replace('z = "1"', 'z = "1"\nw = "2"'), r"reference\.w: unknown field"),
+    ("unknown disturbance key", BASE.replace('roll = "1"', 'roll = "1"\nroll_rate = 2'),
+     r"disturbance\.0\.roll_rate: unknown field"),
+    ("wrong type", BASE.replace("duration = 1.0", 'duration = "long"'), r"duration: expected a number, got str"),
+    ("wrong type in list", BASE.replace("[0.0, 0.0, 1.0]", '[0.0, "a", 1.0]'), r"initial\.position\.1: expected a number"),
+    ("wrong length", BASE.replace("[0.0, 0.0, 1.0]", "[0.0, 1.0]"), r"initial\.position: expected a list of 3"),
+    ("missing name", BASE.replace('name = "t"', ""), r"name: missing required field"),
+    ("missing duration", BASE.replace("duration = 1.0", ""), r"duration: missing required field"),
+    ("missing kind", BASE.replace('kind = "attitude"', ""), r"disturbance\.0\.kind: missing required field"),
+    ("nan", BASE.replace("duration = 1.0", "duration = nan"), r"duration: expected a finite number"),
+    ("inf", BASE.replace("start = 0.2", "start = inf"), r"disturbance\.0\.start: expected a finite number"),
+    ("negative duration", BASE.replace("duration = 1.0", "duration = -1.0"), r"duration: must be > 0"),
+    ("zero timestep", BASE.replace("timestep = 0.001", "timestep = 0.0"), r"timestep: must be > 0"),
+    ("absurd duration", BASE.replace("duration = 1.0", "duration = 1e9"), r"duration: must be ≤ 3600"),
+    ("period not a multiple", BASE.replace("control_period = 0.002", "control_period = 0.0015"),
+     r"control_period: control_period 0\.0015 s is not a whole multiple of timestep 0\.001 s"),
+    ("window reversed", BASE.replace("end = 0.5", "end = 0.1"), r"disturbance\.0\.end: end .* must be after start"),
+    ("syntax error", BASE.replace('roll = "1"', 'roll = "1 +"'), r"disturbance\.0\.roll: '1 \+' is not a valid"),
+    ("hostile call", BASE.replace('z = "1"', "z = \"__import__('os').system('echo hi')\""),
+     r"reference\.z: .*only the allowed functions may be called"),
+    ("hostile builtin", BASE.replace('z = "1"', "z = \"__import__('os')\""),
+     r"reference\.z: .*function '__import__' is not allowed"),
+    ("hostile attribute", BASE.replace('z = "1"', 'z = "().__class__.__bases__"'), r"reference\.z: .*Attribute"),
+    ("huge power", BASE.replace('z = "1"', 'z = "9**9**9"'), r"reference\.z: .*overflows"),
+    ("unknown name", BASE.replace('z = "1"', 'z = "height"'), r"reference\.z: .*unknown name 'height'"),
+    ("non-finite along the run", BASE.replace('z = "1"', 'z = "log(t - 0.5)"'), r"reference\.z.*not finite"),
+    ("unknown controller", BASE.replace('["eso-dsmc"]', '["eso-dsmc", "lqr"]'),
+     r"controllers\.lqr: unknown controller 'lqr'; registered controllers: eso-dsmc, dsmc, pd"),
+    ("unknown gain", BASE.replace('controllers = ["eso-dsmc"]', "") + "\n[controllers.pd]\nkp = 3\n",
+     r"controllers\.pd\.kp: unknown gain; valid gains are"),
+    ("bad gain", BASE.replace('controllers = ["eso-dsmc"]', "") + "\n[controllers.pd]\nattitude_kp = -3\n",
+     r"controllers\.pd\.attitude_kp: must be > 0"),
+    ("unknown disturbance kind", BASE.replace('kind = "attitude"', 'kind = "tornado"'),
+     r"disturbance\.0\.kind: unknown kind 'tornado'"),
+    ("unknown metric bound", BASE + "\n[expect]\nrmse = 0.1\n", r"expect\.rmse: unknown metric"),
+    ("bad name", BASE.replace('name = "t"', 'name = "../evil"'), r"name: use 1–64 letters"),
+    ("not toml", "name = \n", r"not valid TOML"),
+    ("roll beyond 90°", BASE.replace("position = [0.0, 0.0, 1.0]", "attitude = [2.0, 0.0, 0.0]"),
+     r"initial\.attitude: roll and pitch"),
+]  # fmt: skip
+
+
+@pytest.mark.parametrize(("case", "text", "pattern"), BAD_FILES, ids=[c[0] for c in BAD_FILES])
+def test_bad_files_are_rejected_naming_file_and_field(tmp_path, case, text, pattern):
+    path = write(tmp_path, text)
+    with pytest.raises(ConfigError, match=pattern) as info:
+        load_scenario(path)
+    assert str(info.value).startswith(str(path))
+
+
+@pytest.mark.parametrize("case", ["unknown top-level key", "hostile call", "unknown controller", "nan"])
+def test_cli_reports_one_line_exit_2_and_writes_nothing(tmp_path, capsys, case):
+    text = dict((c[0], c[1]) for c in BAD_FILES)[case]
+    path = write(tmp_path, text)
+    out = tmp_path / "out"
+    assert main(["run", str(path), "--out", str(out)]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "Traceback" not in err
+    assert err.startswith(f"quadsim: error: {path}: ")
+    assert not out.exists()
+
+
+@pytest.mark.parametrize(("args", "pattern"), [
+    (["--set", "duration"], r"--set duration: expected KEY=VALUE"),
+    (["--set", "disturbance.3.roll=1"], r"disturbance\.3: there are 1 entries"),
+    (["--set", "duration.x=1"], r"duration is a value, not a table"),
+    (["--set", "duration=-2"], r"duration \(from --set\): must be > 0"),
+    (["--set", "disturbance.0.roll=open('x')"], r"disturbance\.0\.roll \(from --set\): .*'open' is not allowed"),
+    (["--set", "colour=red"], r"colour \(from --set\): unknown field"),
+    (["--controller", "lqr"], r"--controller lqr: unknown controller 'lqr'"),
+    (["--set", "controllers.eso-dsmc.n=3"], r"controllers\.eso-dsmc\.n \(from --set\): unknown gain"),
+])  # fmt: skip
+def test_cli_rejects_bad_overrides_and_controllers(tmp_path, capsys, args, pattern):
+    path = write(tmp_path, BASE)
+    out = tmp_path / "out"
+    assert main(["run", str(path), "--out", str(out), *args]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1, err
+    assert __import__("re").search(pattern, err), err
+    assert not out.exists()
+
+
+def test_missing_scenario_lists_bundled_ones(capsys):
+    assert main(["run", "no_such_scenario"]) == 2
+    assert "bundled name: " in capsys.readouterr().err
+
+
+def test_check_command(tmp_path, capsys):
+    assert main(["check", str(write(tmp_path, BASE))]) == 0
+    assert ": ok (t, 1 s" in capsys.readouterr().out
