@@ -64,7 +64,7 @@ def test_inversion_round_trips(rng):
 def test_inversion_of_the_corrected_u1y():
     """Erratum: u1y = u1(cosφ sinθ sinψ − sinφ cosψ), the third column of Rz(ψ)Ry(θ)Rx(φ)."""
     roll, pitch, yaw = 0.2, -0.3, 1.1
-    ux, uy, uz = thrust_vector(1.0, roll, pitch, yaw)
+    _, uy, _ = thrust_vector(1.0, roll, pitch, yaw)
     expected_uy = math.cos(roll) * math.sin(pitch) * math.sin(yaw) - math.sin(roll) * math.cos(yaw)
     assert uy == pytest.approx(expected_uy)
     assert invert_thrust_vector(0.0, 0.0, 0.0, yaw) == (0.0, 0.0, 0.0)

@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 sys.path.insert(0, str(Path(__file__).parent / "golden"))
-from regenerate import CASES, HERE, golden_trace  # noqa: E402
+from regenerate import CASES, HERE, golden_trace
 
 
 @pytest.mark.parametrize("name", list(CASES))
