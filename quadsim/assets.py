@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-from importlib import resources
 from pathlib import Path
 
 from quadsim.errors import AssetError
@@ -16,32 +15,26 @@ ROTATIONAL_DRAG_ACTUATORS = ("drag_roll", "drag_pitch", "drag_yaw")
 TRACKING_CAMERA = "track"
 HOVER_KEYFRAME = "hover"
 
-_SOURCE_ROOT = Path(__file__).resolve().parent.parent
+_PACKAGE_DIR = Path(__file__).resolve().parent
 
 
-def _data_dir(package: str, source_dir: str) -> Path:
-    # A source checkout (or editable install) has the folders beside the package;
-    # a wheel carries them as the package data of quadsim._assets / quadsim._scenarios.
-    local = _SOURCE_ROOT / source_dir
-    if local.is_dir():
-        return local
-    try:
-        path = Path(str(resources.files(package)))
-    except ModuleNotFoundError:
-        path = None
-    if path is None or not path.is_dir():
-        raise AssetError(f"bundled {source_dir}/ not found; reinstall quadsim with `pip install .`")
-    return path
+def _data_dir(installed: str, source: str) -> Path:
+    # A wheel carries the folders inside the package (quadsim/_assets, quadsim/_scenarios,
+    # mapped in pyproject.toml); a source checkout or editable install has them beside it.
+    for candidate in (_PACKAGE_DIR / installed, _PACKAGE_DIR.parent / source):
+        if candidate.is_dir():
+            return candidate
+    raise AssetError(f"bundled {source}/ not found beside {_PACKAGE_DIR}; reinstall quadsim with `pip install .`")
 
 
 def assets_dir() -> Path:
     """Folder holding one sub-folder per vehicle model."""
-    return _data_dir("quadsim._assets", "assets")
+    return _data_dir("_assets", "assets")
 
 
 def scenarios_dir() -> Path:
     """Folder holding the bundled scenario files."""
-    return _data_dir("quadsim._scenarios", "scenarios")
+    return _data_dir("_scenarios", "scenarios")
 
 
 def scene_path(vehicle: str = "quadcopter") -> Path:
