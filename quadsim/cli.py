@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import contextlib
 import sys
 from collections.abc import Sequence
 from pathlib import Path
@@ -25,6 +26,16 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("--out", type=Path, default=Path("recordings"), help="output folder (default: recordings/)")
     run.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
                      help="override a scenario field by dotted path, e.g. --set duration=3 (repeatable)")  # fmt: skip
+    run.add_argument("--no-record", action="store_true", help="do not write the Rerun recording run.rrd")
+    live = run.add_mutually_exclusive_group()
+    live.add_argument("--spawn", action="store_true", help="stream to a new Rerun viewer as the run goes")
+    live.add_argument("--connect", metavar="ADDR", help="stream to a running Rerun viewer (HOST:PORT or URL)")
+    run.add_argument("--video", action="store_true", help="also write run.mp4 (headless offscreen rendering)")
+    _video_flags(run)
+
+    video = sub.add_parser("video", help="render a finished run's run.mp4 again")
+    video.add_argument("run_dir", type=Path, help="a run folder, e.g. recordings/paper-table2__eso-dsmc")
+    _video_flags(video)
 
     check = sub.add_parser("check", help="validate a scenario file without running it")
     check.add_argument("scenario", nargs="?", default=None)
@@ -32,6 +43,13 @@ def build_parser() -> argparse.ArgumentParser:
 
     sub.add_parser("list", help="list bundled scenarios and controllers with their default gains")
     return parser
+
+
+def _video_flags(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--camera", help="MJCF camera of the video (default: the scenario's, 'track')")
+    parser.add_argument("--fps", type=int, help="video frame rate (default: the scenario's, 30)")
+    parser.add_argument("--width", type=int, help="frame width in pixels (default 640)")
+    parser.add_argument("--height", type=int, help="frame height in pixels (default 480)")
 
 
 def main(argv: Sequence[str] | None = None) -> int:
@@ -44,6 +62,8 @@ def main(argv: Sequence[str] | None = None) -> int:
             return _run(args)
         if args.command == "check":
             return _check(args)
+        if args.command == "video":
+            return _video(args)
         return _list()
     except QuadsimError as exc:
         print(f"quadsim: error: {exc}", file=sys.stderr)
@@ -62,15 +82,97 @@ def _run(args: argparse.Namespace) -> int:
             scenario.controller(name)
         except Exception as exc:
             raise type(exc)(f"--controller {name}: {exc}") from None
+    settings = _video_settings(args, scenario) if args.video else None
+    live, live_error = _open_live_viewer(args)
     outcomes = []
-    for name in names:
-        outcome = run_scenario(scenario, name)
-        write_outcome(outcome, run_directory(args.out, scenario, name))
-        outcomes.append(outcome)
+    with contextlib.ExitStack() as stack:
+        writer = None
+        if not args.no_record:
+            from quadsim.recorder import RecordingWriter
+
+            writer = stack.enter_context(RecordingWriter())
+        for index, name in enumerate(names):
+            listener = None
+            if live is not None:
+                live.start(name, index)
+                listener = lambda chunk, name=name: live.chunk(name, chunk)  # noqa: E731
+            outcome = run_scenario(scenario, name, listener)
+            directory = run_directory(args.out, scenario, name)
+            write_outcome(outcome, directory)
+            if writer is not None:
+                writer.submit(directory / "run.rrd", [outcome.record()], compare=False)
+            if settings is not None:
+                from quadsim import assets
+                from quadsim.render import export_video
+
+                export_video(outcome.result, assets.scene_path(scenario.vehicle), directory / "run.mp4", settings)
+            outcomes.append(outcome)
+        if writer is not None and len(outcomes) > 1:
+            writer.submit(Path(args.out) / f"{scenario.name}__compare.rrd", [o.record() for o in outcomes],
+                          compare=True)  # fmt: skip
+    if live is not None:
+        live.finish([o.record() for o in outcomes])
+        live.close()
     print(f"{scenario.name}: {scenario.description}".rstrip(": "))
     print(outcomes_table(outcomes))
     print(f"outputs in {args.out}/{scenario.name}__<controller>/")
-    return EXIT_OK if all(o.ok for o in outcomes) else EXIT_FAILED
+    return EXIT_OK if all(o.ok for o in outcomes) and not live_error else EXIT_FAILED
+
+
+def _open_live_viewer(args: argparse.Namespace):
+    """The live viewer asked for, or (None, why it could not be reached)."""
+    if not (args.spawn or args.connect):
+        return None, None
+    from quadsim.recording import LiveViewer, ViewerUnreachable
+
+    try:
+        return LiveViewer(connect=args.connect, spawn=args.spawn), None
+    except ViewerUnreachable as exc:
+        print(f"quadsim: error: {exc}; the run goes on and writes its files", file=sys.stderr)
+        return None, str(exc)
+
+
+def _video_settings(args: argparse.Namespace, scenario):
+    """Video settings from flags over the scenario's ``[video]``, the camera checked against the scene."""
+    from quadsim.errors import ConfigError
+    from quadsim.render import VideoSettings, check_camera
+
+    settings = VideoSettings(
+        fps=args.fps or scenario.video.fps,
+        width=args.width or scenario.video.width,
+        height=args.height or scenario.video.height,
+        camera=args.camera or scenario.video.camera,
+    )
+    for flag, value, low, high in (("--fps", settings.fps, 1, 240), ("--width", settings.width, 16, 4096),
+                                   ("--height", settings.height, 16, 4096)):  # fmt: skip
+        if not low <= value <= high:
+            raise ConfigError(f"{flag} must be between {low} and {high}, got {value}")
+    check_camera(scenario.vehicle, settings.camera)
+    return settings
+
+
+def _video(args: argparse.Namespace) -> int:
+    import json
+
+    from quadsim import assets
+    from quadsim.errors import ConfigError
+    from quadsim.render import export_video
+    from quadsim.results import SimResult
+    from quadsim.scenario import load_scenario
+
+    run_dir = args.run_dir
+    needed = [run_dir / name for name in ("result.npz", "metrics.json", "scenario.toml")]
+    missing = [p.name for p in needed if not p.is_file()]
+    if missing:
+        raise ConfigError(f"not a quadsim run folder (missing {', '.join(missing)}); give one written by quadsim run",
+                          source=str(run_dir))  # fmt: skip
+    overrides = json.loads((run_dir / "metrics.json").read_text()).get("overrides", [])
+    scenario = load_scenario(run_dir / "scenario.toml", overrides)
+    settings = _video_settings(args, scenario)
+    result = SimResult.load(run_dir / "result.npz")
+    frames = export_video(result, assets.scene_path(scenario.vehicle), run_dir / "run.mp4", settings)
+    print(f"{run_dir / 'run.mp4'}: {frames} frames, {settings.width}×{settings.height} at {settings.fps} fps")
+    return EXIT_OK
 
 
 def _check(args: argparse.Namespace) -> int:

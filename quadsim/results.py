@@ -109,3 +109,36 @@ class SimResult:
             else:
                 kwargs[f.name] = value
         return cls(**kwargs)
+
+
+@dataclass(frozen=True)
+class RunRecord:
+    """What a recording shows of a finished run: the record plus its scores and provenance.
+
+    Plain data (picklable), so that recordings can be written in another process.
+
+    Attributes:
+      result: the run.
+      controller: controller name.
+      scenario: scenario name.
+      description: the scenario's description.
+      source: the scenario file, as a string.
+      text: the scenario file's TOML.
+      overrides: the ``--set`` assignments applied.
+      metrics: metric name → value (see :class:`quadsim.metrics.Metrics`).
+      expectations: (metric, bound, value, ok) per ``[expect]`` bound.
+      gains: gain name → value.
+      versions: one line of package versions.
+    """
+
+    result: SimResult
+    controller: str
+    scenario: str
+    description: str
+    source: str
+    text: str
+    overrides: tuple[str, ...]
+    metrics: dict
+    expectations: tuple[tuple[str, float, float | None, bool], ...]
+    gains: dict
+    versions: str

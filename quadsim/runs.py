@@ -5,6 +5,7 @@ from __future__ import annotations
 import json
 import os
 import time
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -14,7 +15,7 @@ from controllers import make_controller
 from quadsim import assets
 from quadsim.metrics import ExpectationResult, Metrics, check_expectations, compute_metrics
 from quadsim.plant import MujocoQuadPlant
-from quadsim.results import SimResult, Status
+from quadsim.results import RunRecord, SimResult, Status
 from quadsim.scenario import Scenario
 from quadsim.simulate import simulate
 
@@ -44,6 +45,25 @@ class RunOutcome:
         """Completed and within every bound."""
         return self.result.completed and all(e.ok for e in self.expectations)
 
+    def record(self) -> RunRecord:
+        """The plain-data summary a recording is made from."""
+        import platform
+
+        import mujoco
+
+        from quadsim import __version__
+
+        gains = self.scenario.controller(self.controller).gains
+        versions = (f"quadsim {__version__}, mujoco {mujoco.__version__}, numpy {np.__version__}, "
+                    f"Python {platform.python_version()}")  # fmt: skip
+        return RunRecord(
+            result=self.result, controller=self.controller, scenario=self.scenario.name,
+            description=self.scenario.description, source=str(self.scenario.source), text=self.scenario.text,
+            overrides=tuple(self.scenario.overrides), metrics=self.metrics.as_dict(),
+            expectations=tuple((e.metric, e.bound, e.value, e.ok) for e in self.expectations),
+            gains={k: getattr(gains, k) for k in gains.__dataclass_fields__}, versions=versions,
+        )  # fmt: skip
+
     def as_dict(self) -> dict:
         """The ``metrics.json`` document."""
         return {
@@ -62,12 +82,15 @@ class RunOutcome:
         }
 
 
-def run_scenario(scenario: Scenario, controller: str) -> RunOutcome:
+def run_scenario(
+    scenario: Scenario, controller: str, listener: Callable[[SimResult], None] | None = None
+) -> RunOutcome:
     """Simulate a scenario with one controller and compute its metrics.
 
     Args:
       scenario: a validated scenario.
       controller: a registry name; its gains come from the scenario (defaults otherwise).
+      listener: receives each finished chunk of the run (see :func:`quadsim.simulate.simulate`).
 
     Raises:
       ConfigError: the controller is not registered.
@@ -79,6 +102,7 @@ def run_scenario(scenario: Scenario, controller: str) -> RunOutcome:
         result = simulate(
             plant, law, scenario.reference, scenario.disturbances, scenario.initial, scenario.duration,
             scenario.control_period, limits=scenario.limits, scenario=scenario.name, controller_name=choice.name,
+            listener=listener,
         )  # fmt: skip
         wall = time.perf_counter() - start
     metrics = compute_metrics(result, scenario.metrics.transient, scenario.metrics.settle_band)
@@ -91,8 +115,13 @@ def run_directory(out: Path, scenario: Scenario, controller: str) -> Path:
 
 
 def write_outcome(outcome: RunOutcome, directory: Path) -> None:
-    """Write ``metrics.json`` and ``result.npz`` into ``directory`` (created), each atomically."""
+    """Write ``metrics.json``, ``result.npz`` and ``scenario.toml`` into ``directory`` (created), each atomically.
+
+    ``scenario.toml`` is the file as written; ``metrics.json`` lists the ``--set`` overrides,
+    so that the two reproduce the run (``quadsim video`` uses them).
+    """
     directory.mkdir(parents=True, exist_ok=True)
+    write_atomically(directory / "scenario.toml", outcome.scenario.text)
     write_atomically(directory / "metrics.json", json.dumps(outcome.as_dict(), indent=2, allow_nan=False) + "\n")
     tmp = directory / ".result.npz.tmp.npz"
     outcome.result.save(tmp)

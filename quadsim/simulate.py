@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import gc
 import math
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from itertools import chain, repeat
 
@@ -71,6 +71,7 @@ def simulate(
     limits: Limits = Limits(),
     scenario: str = "",
     controller_name: str = "",
+    listener: Callable[[SimResult], None] | None = None,
 ) -> SimResult:
     """Run the closed loop from ``initial`` for ``duration`` seconds.
 
@@ -84,6 +85,7 @@ def simulate(
       control_period: s, a whole multiple of the plant's time step.
       limits: when to stop the run as diverged.
       scenario, controller_name: names stored in the result.
+      listener: called with each finished chunk of ticks (a partial result), e.g. to stream it live.
 
     Returns:
       the record; a diverged run keeps every tick up to the divergence.
@@ -132,6 +134,9 @@ def simulate(
             if violation is not None:
                 tick, why = violation
                 raise SimulationDiverged(why, tick * control_period)
+            if listener is not None:
+                listener(log.result(scenario, controller_name, status, None, log.n * control_period, control_period,
+                                    last_chunk=True))  # fmt: skip
     except SimulationDiverged as exc:
         status, reason, end_time = Status.DIVERGED, str(exc), exc.time
         log.truncate(round(exc.time / control_period))
@@ -204,15 +209,19 @@ class _Log:
     def truncate(self, n: int) -> None:
         self.n = min(self.n, n)
 
-    def result(self, scenario, controller, status, reason, end_time, control_period) -> SimResult:
+    def result(self, scenario, controller, status, reason, end_time, control_period, *, last_chunk=False) -> SimResult:
+        """The record so far (or only its last chunk, for live streaming)."""
         n = self.n
+        first = n - len(self.states[-1]) if last_chunk and self.states else 0
+        chunks = slice(-1, None) if last_chunk else slice(None)
 
         def join(parts: list[np.ndarray], width: int) -> np.ndarray:
-            return np.concatenate(parts)[:n] if parts else np.zeros((0, width))
+            parts = parts[chunks]
+            return np.concatenate(parts)[: n - first] if parts else np.zeros((0, width))
 
         state = join(self.states, len(VehicleState._fields))
         out = join(self.outputs, len(ControllerOutput._fields))
-        refs = self.references
+        refs = self.references[chunks]
         return SimResult(
             scenario=scenario,
             controller=controller,
@@ -220,7 +229,7 @@ class _Log:
             reason=reason,
             end_time=end_time,
             control_period=control_period,
-            time=np.arange(n) * control_period,
+            time=np.arange(first, n) * control_period,
             position=state[:, 0:3],
             velocity=state[:, 3:6],
             quaternion=state[:, 6:10],

@@ -1,0 +1,127 @@
+"""Rerun entity paths and the viewer layout (blueprint) of quadsim recordings.
+
+Imported only when a recording is written: it imports rerun.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+import rerun.blueprint as rrb
+
+TIMELINE = "sim_time"
+
+WORLD = "world"
+FLOOR = "world/floor"
+REFERENCE_PATH = "world/reference"
+QUAD = "world/quad"
+FLOWN_PATH = "world/path"
+FORCE_ARROW = "world/disturbance/force"
+MOMENT_ARROW = "world/disturbance/moment"
+INFO = "info/run"
+
+
+@dataclass(frozen=True)
+class Plot:
+    """One time-series panel: its title, the entities it shows, and its series.
+
+    Attributes:
+      title: panel title, with unit.
+      entity: entity path under a run's prefix (``plots/...``).
+      series: series names, one per scalar of the entity.
+      reference: series names of the reference drawn with it (empty if none).
+    """
+
+    title: str
+    entity: str
+    series: tuple[str, ...]
+    reference: tuple[str, ...] = ()
+
+
+TABS: dict[str, tuple[Plot, ...]] = {
+    "Tracking": (
+        Plot("x [m]", "plots/position/x", ("x [m]",), ("x_d [m]",)),
+        Plot("y [m]", "plots/position/y", ("y [m]",), ("y_d [m]",)),
+        Plot("z [m]", "plots/position/z", ("z [m]",), ("z_d [m]",)),
+        Plot("tracking error ‖p − p_d‖ [m]", "plots/error/norm", ("‖e‖ [m]",)),
+        Plot("tracking error, log₁₀ ‖p − p_d‖ (−2 = 1 cm)", "plots/error/log10", ("log₁₀ ‖e‖ [log₁₀ m]",)),
+    ),
+    "Attitude": (
+        Plot("roll [rad]", "plots/attitude/roll", ("roll [rad]", "roll_d [rad]")),
+        Plot("pitch [rad]", "plots/attitude/pitch", ("pitch [rad]", "pitch_d [rad]")),
+        Plot("yaw [rad]", "plots/attitude/yaw", ("yaw [rad]",), ("yaw_d [rad]",)),
+    ),
+    "Controls": (
+        Plot("thrust [N]", "plots/control/thrust", ("thrust [N]",)),
+        Plot("body moments [N·m]", "plots/control/moment", ("M_x [N·m]", "M_y [N·m]", "M_z [N·m]")),
+    ),
+    "Observer": (
+        Plot("roll channel [rad/s²]", "plots/disturbance/roll", ("d_roll [rad/s²]", "d̂_roll [rad/s²]")),
+        Plot("pitch channel [rad/s²]", "plots/disturbance/pitch", ("d_pitch [rad/s²]", "d̂_pitch [rad/s²]")),
+        Plot("yaw channel [rad/s²]", "plots/disturbance/yaw", ("d_yaw [rad/s²]", "d̂_yaw [rad/s²]")),
+    ),
+    "Sliding": (
+        Plot("position surfaces [m/s]", "plots/sliding/position", ("S_x [m/s]", "S_y [m/s]", "S_z [m/s]")),
+        Plot(
+            "attitude surfaces [rad/s]",
+            "plots/sliding/attitude",
+            ("S_roll [rad/s]", "S_pitch [rad/s]", "S_yaw [rad/s]"),
+        ),
+    ),
+}
+
+PALETTE = ((31, 119, 180), (214, 39, 40), (44, 160, 44), (255, 127, 14), (148, 103, 189), (140, 86, 75))
+REFERENCE_COLOR = (150, 150, 150)
+
+
+def run_prefix(controller: str, compare: bool) -> str:
+    """Entity-path prefix of one run: none alone, the controller's name in a comparison."""
+    return f"{controller}/" if compare else ""
+
+
+def _whole_run() -> rrb.VisibleTimeRange:
+    return rrb.VisibleTimeRange(TIMELINE, start=rrb.TimeRangeBoundary.infinite(), end=rrb.TimeRangeBoundary.infinite())
+
+
+def build_blueprint(controllers: Sequence[str], compare: bool, bounds: np.ndarray) -> rrb.Blueprint:
+    """The layout: the 3-D scene beside tabs of time-series panels that show the whole run.
+
+    Args:
+      controllers: run names, in order.
+      compare: whether the runs live under per-controller prefixes (a comparison file).
+      bounds: the flight's bounding box, world frame, m, shape (2, 3) (min, max).
+    """
+    low, high = np.asarray(bounds[0], float), np.asarray(bounds[1], float)
+    center = (low + high) / 2
+    extent = float(max(np.max(high - low), 1.0))
+    eye = center + np.array([-1.1, -1.3, 0.6]) * extent
+    scene = rrb.Spatial3DView(
+        name="flight",
+        origin="/",
+        contents=["+ /world/**", *(f"+ /{run_prefix(c, compare)}world/**" for c in controllers)],
+        eye_controls=rrb.EyeControls3D(position=eye.tolist(), look_target=center.tolist(), eye_up=[0.0, 0.0, 1.0]),
+    )
+    tabs = []
+    for tab, plots in TABS.items():
+        views = []
+        for plot in plots:
+            contents = [f"+ /{run_prefix(c, compare)}{plot.entity}" for c in controllers]
+            if plot.reference and compare:
+                contents.append(f"+ /reference/{plot.entity}")
+            views.append(rrb.TimeSeriesView(name=plot.title, origin="/", contents=contents, time_ranges=_whole_run(),
+                                            plot_legend=rrb.PlotLegend(corner="RightBottom")))  # fmt: skip
+        tabs.append(rrb.Vertical(*views, name=tab))
+    info = rrb.TextDocumentView(name="run", origin="/info")
+    return rrb.Blueprint(
+        rrb.Horizontal(
+            rrb.Vertical(scene, info, row_shares=[3, 1]),
+            rrb.Tabs(*tabs, active_tab=0),
+            column_shares=[1, 1],
+        ),
+        rrb.TimePanel(timeline=TIMELINE, state="collapsed"),
+        rrb.SelectionPanel(state="collapsed"),
+        rrb.BlueprintPanel(state="collapsed"),
+        collapse_panels=False,
+    )

@@ -1,0 +1,331 @@
+"""Rerun recordings of runs: whole signals sent as columns, an embedded blueprint, live streaming.
+
+Everything is logged with ``send_columns`` (one call per signal) on the ``sim_time``
+timeline, so recording a 12 s run at 1 kHz costs a few hundredths of a second.
+"""
+
+from __future__ import annotations
+
+import os
+import socket
+import time
+from collections.abc import Sequence
+from pathlib import Path
+from urllib.parse import urlparse
+
+import numpy as np
+import rerun as rr
+
+from quadsim import blueprint as bp
+from quadsim.results import RunRecord, SimResult
+from quadsim.rotations import quat_to_matrix_array, wxyz_to_xyzw
+
+APPLICATION_ID = "quadsim"
+ARM_LENGTH = 0.2  # m, the vehicle's visual arms (assets/quadcopter)
+FORCE_ARROW_SCALE = 0.2  # m per N
+ANGULAR_ARROW_SCALE = 0.05  # m per rad/s²
+LIVE_RATE = 50.0  # Hz of simulated time streamed to a live viewer
+
+
+class ViewerUnreachable(RuntimeError):
+    """No Rerun viewer could be reached for live streaming; the message says what was tried."""
+
+
+def _times(time_s: np.ndarray) -> list[rr.TimeColumn]:
+    return [rr.TimeColumn(bp.TIMELINE, duration=np.asarray(time_s, dtype=float))]
+
+
+def _scalars(rec: rr.RecordingStream, path: str, time_s: np.ndarray, values: np.ndarray) -> None:
+    values = np.asarray(values, dtype=float)
+    if values.ndim == 1:
+        values = values[:, None]
+    rec.send_columns(path, indexes=_times(time_s), columns=rr.Scalars.columns(scalars=values))
+
+
+def _series_style(rec: rr.RecordingStream, path: str, names: Sequence[str], colors: Sequence) -> None:
+    rec.log(path, rr.SeriesLines(names=list(names), colors=list(colors), widths=[1.5] * len(names)), static=True)
+
+
+def _signals(result: SimResult) -> dict[str, np.ndarray]:
+    """Each plot entity's values, shape (n, k), in the series order of :data:`blueprint.TABS`."""
+    error = np.linalg.norm(result.position_error, axis=1)
+    return {
+        "plots/position/x": result.position[:, :1],
+        "plots/position/y": result.position[:, 1:2],
+        "plots/position/z": result.position[:, 2:3],
+        "plots/error/norm": error[:, None],
+        "plots/error/log10": np.log10(np.maximum(error, 1e-6))[:, None],
+        "plots/attitude/roll": np.column_stack([result.euler[:, 0], result.desired_attitude[:, 0]]),
+        "plots/attitude/pitch": np.column_stack([result.euler[:, 1], result.desired_attitude[:, 1]]),
+        "plots/attitude/yaw": result.euler[:, 2:3],
+        "plots/control/thrust": result.thrust[:, None],
+        "plots/control/moment": result.moment,
+        "plots/disturbance/roll": np.column_stack([result.disturbance_angular_acceleration[:, 0], result.d_hat[:, 0]]),
+        "plots/disturbance/pitch": np.column_stack([result.disturbance_angular_acceleration[:, 1], result.d_hat[:, 1]]),
+        "plots/disturbance/yaw": np.column_stack([result.disturbance_angular_acceleration[:, 2], result.d_hat[:, 2]]),
+        "plots/sliding/position": result.sliding_position,
+        "plots/sliding/attitude": result.sliding_attitude,
+    }
+
+
+def _reference_signals(result: SimResult) -> dict[str, np.ndarray]:
+    return {
+        "plots/position/x": result.reference_position[:, :1],
+        "plots/position/y": result.reference_position[:, 1:2],
+        "plots/position/z": result.reference_position[:, 2:3],
+        "plots/attitude/yaw": result.reference_yaw[:, None],
+    }
+
+
+def _plots() -> dict[str, bp.Plot]:
+    return {plot.entity: plot for plots in bp.TABS.values() for plot in plots}
+
+
+def log_run_styles(rec: rr.RecordingStream, controller: str, index: int, compare: bool) -> None:
+    """Static series names and colours of one run's plots."""
+    prefix = bp.run_prefix(controller, compare)
+    color = bp.PALETTE[index % len(bp.PALETTE)]
+    for entity, plot in _plots().items():
+        names = list(plot.series)
+        colors = [color] + [bp.PALETTE[(index + k) % len(bp.PALETTE)] for k in range(1, len(names))]
+        if len(names) == 2 and entity.startswith(("plots/attitude", "plots/disturbance")):
+            colors = [color, bp.REFERENCE_COLOR]  # measured against desired / injected against estimated
+            if entity.startswith("plots/disturbance"):
+                colors = [bp.REFERENCE_COLOR, color]
+        if compare:
+            names = [f"{controller}: {n}" for n in names]
+        if plot.reference and not compare:
+            names += list(plot.reference)
+            colors += [bp.REFERENCE_COLOR]
+        _series_style(rec, prefix + entity, names, colors)
+    rec.log(prefix + bp.QUAD, rr.TransformAxes3D(axis_length=0.4), static=True)
+    _log_vehicle_geometry(rec, prefix + bp.QUAD, color)
+
+
+def log_run_columns(rec: rr.RecordingStream, result: SimResult, controller: str, compare: bool) -> None:
+    """Every signal of one run as columns, plus its pose, flown path and disturbance arrows."""
+    prefix = bp.run_prefix(controller, compare)
+    t = result.time
+    reference = _reference_signals(result)
+    for entity, values in _signals(result).items():
+        if entity in reference and not compare:
+            values = np.column_stack([values, reference[entity]])
+        _scalars(rec, prefix + entity, t, values)
+    rec.send_columns(
+        prefix + bp.QUAD,
+        indexes=_times(t),
+        columns=rr.Transform3D.columns(translation=result.position, quaternion=wxyz_to_xyzw(result.quaternion)),
+    )
+    if np.any(result.disturbance_force):
+        rec.send_columns(
+            prefix + bp.FORCE_ARROW,
+            indexes=_times(t),
+            columns=rr.Arrows3D.columns(origins=result.position, vectors=result.disturbance_force * FORCE_ARROW_SCALE),
+        )
+    if np.any(result.disturbance_angular_acceleration):
+        world = np.einsum(
+            "nij,nj->ni", quat_to_matrix_array(result.quaternion), result.disturbance_angular_acceleration
+        )
+        rec.send_columns(
+            prefix + bp.MOMENT_ARROW,
+            indexes=_times(t),
+            columns=rr.Arrows3D.columns(origins=result.position, vectors=world * ANGULAR_ARROW_SCALE),
+        )
+
+
+def _log_vehicle_geometry(rec: rr.RecordingStream, path: str, color) -> None:
+    # A faithful stand-in for assets/quadcopter: hub box, X arms of 0.2 m, four rotor discs.
+    d = ARM_LENGTH / np.sqrt(2)
+    tips = np.array([[d, d, 0], [d, -d, 0], [-d, d, 0], [-d, -d, 0]])
+    rec.log(f"{path}/hub", rr.Boxes3D(half_sizes=[[0.06, 0.06, 0.025]], colors=[color], fill_mode="solid"), static=True)
+    rec.log(f"{path}/arms", rr.LineStrips3D([[np.zeros(3), tip] for tip in tips], radii=0.01,
+                                             colors=[[40, 40, 45]]), static=True)  # fmt: skip
+    rotor_colors = [[220, 30, 30], [220, 30, 30], [150, 150, 160], [150, 150, 160]]  # red: front
+    rotors = rr.Cylinders3D(lengths=[0.008] * 4, radii=[0.07] * 4, centers=tips + np.array([0.0, 0.0, 0.02]),
+                            colors=rotor_colors)  # fmt: skip
+    rec.log(f"{path}/rotors", rotors, static=True)
+
+
+FLOOR_Z = -0.5  # m, the floor of assets/quadcopter/scene.xml
+
+
+def flight_bounds(results: Sequence[SimResult]) -> np.ndarray:
+    """Bounding box of every flown and reference point and the floor, world frame, m, shape (2, 3)."""
+    points = np.concatenate([np.concatenate([r.position, r.reference_position]) for r in results])
+    points = points[np.isfinite(points).all(axis=1)]
+    if len(points) == 0:
+        points = np.zeros((1, 3))
+    low, high = points.min(axis=0), points.max(axis=0)
+    low[2] = min(low[2], FLOOR_Z)
+    return np.array([low, high])
+
+
+def log_scene(rec: rr.RecordingStream, results: Sequence[SimResult], compare: bool, controllers: Sequence[str]) -> None:
+    """Floor, reference path and flown paths, all static."""
+    rec.log(bp.WORLD, rr.ViewCoordinates.RIGHT_HAND_Z_UP, static=True)
+    low, high = flight_bounds(results)
+    center = (low + high) / 2
+    half = np.maximum((high - low) / 2 + 1.0, 1.0)
+    floor = rr.Boxes3D(centers=[[center[0], center[1], FLOOR_Z - 0.005]], half_sizes=[[half[0], half[1], 0.005]],
+                       colors=[[90, 110, 130, 120]], fill_mode="solid")  # fmt: skip
+    rec.log(bp.FLOOR, floor, static=True)
+    reference = results[0].reference_position
+    rec.log(
+        bp.REFERENCE_PATH, rr.LineStrips3D([reference[::10]], colors=[bp.REFERENCE_COLOR], radii=0.012), static=True
+    )
+    for i, (result, controller) in enumerate(zip(results, controllers)):
+        rec.log(bp.run_prefix(controller, compare) + bp.FLOWN_PATH,
+                rr.LineStrips3D([result.position[::10]], colors=[bp.PALETTE[i % len(bp.PALETTE)]], radii=0.01),
+                static=True)  # fmt: skip
+
+
+def info_markdown(records: Sequence[RunRecord]) -> str:
+    """The run document: scenario, metrics, bounds, gains, versions, the scenario file."""
+    first = records[0]
+    lines = [f"# {first.scenario}", "", first.description, ""]
+    for r in records:
+        status = r.result.status.value + (f" ({r.result.reason})" if r.result.reason else "")
+        lines += [f"## {r.controller}: {status}", "", "| metric | value |", "|---|---|"]
+        for key, value in r.metrics.items():
+            if isinstance(value, float):
+                value = f"{value:.6g}"
+            elif isinstance(value, list):
+                value = ", ".join(f"{v:.4g}" for v in value)
+            lines.append(f"| {key} | {value} |")
+        for metric, bound, _, ok in r.expectations:
+            lines.append(f"| bound {metric} ≤ {bound:g} | {'ok' if ok else 'MISSED'} |")
+        lines += ["", "gains:", "", "```", *(f"{k} = {v!r}" for k, v in r.gains.items()), "```", ""]
+    lines += ["## versions", "", f"{first.versions}, rerun-sdk {rr.__version__}", ""]
+    if first.overrides:
+        lines += ["## overrides", "", *(f"- `--set {o}`" for o in first.overrides), ""]
+    lines += ["## scenario file", "", f"`{first.source}`", "", "```toml", first.text.strip(), "```"]
+    return "\n".join(lines)
+
+
+def _new_stream(name: str) -> rr.RecordingStream:
+    return rr.RecordingStream(APPLICATION_ID, recording_id=name)
+
+
+def write_recording(path: Path, records: Sequence[RunRecord], *, compare: bool) -> None:
+    """Write a ``.rrd`` with every run, a static scene, a run document and the blueprint.
+
+    Args:
+      path: output file; written through a temporary file and renamed.
+      records: the runs (one, or several for a comparison).
+      compare: put each run under its controller's prefix so that plots overlay.
+    """
+    controllers = [r.controller for r in records]
+    results = [r.result for r in records]
+    rec = _new_stream(f"{records[0].scenario}:{'+'.join(controllers)}:{time.time_ns()}")
+    tmp = path.with_name(f".{path.name}.tmp")
+    rec.save(tmp, default_blueprint=bp.build_blueprint(controllers, compare, flight_bounds(results)))
+    try:
+        log_scene(rec, results, compare, controllers)
+        for i, r in enumerate(records):
+            log_run_styles(rec, r.controller, i, compare)
+            log_run_columns(rec, r.result, r.controller, compare)
+        if compare:
+            reference = records[0].result
+            for entity, values in _reference_signals(reference).items():
+                _series_style(rec, "reference/" + entity, _plots()[entity].reference, [bp.REFERENCE_COLOR])
+                _scalars(rec, "reference/" + entity, reference.time, values)
+        rec.log(bp.INFO, rr.TextDocument(info_markdown(records), media_type=rr.MediaType.MARKDOWN), static=True)
+    finally:
+        rec.flush()
+        rec.disconnect()
+    os.replace(tmp, path)
+
+
+# --------------------------------------------------------------------------------------
+# Live viewing
+
+
+def _grpc_url(address: str) -> tuple[str, str, int]:
+    """A Rerun gRPC URL and its host and port from ``HOST:PORT`` or a full ``rerun+http://`` URL."""
+    if "://" not in address:
+        address = f"rerun+http://{address}/proxy"
+    parsed = urlparse(address.replace("rerun+http", "http", 1))
+    if not parsed.hostname or not parsed.port:
+        raise ViewerUnreachable(f"--connect {address}: give HOST:PORT, for example 127.0.0.1:9876")
+    return address, parsed.hostname, parsed.port
+
+
+def _reachable(host: str, port: int, wait: float) -> bool:
+    deadline = time.monotonic() + wait
+    while True:
+        try:
+            with socket.create_connection((host, port), timeout=0.5):
+                return True
+        except OSError:
+            if time.monotonic() >= deadline:
+                return False
+            time.sleep(0.2)
+
+
+class LiveViewer:
+    """Streams runs to a Rerun viewer as they go, decimated to :data:`LIVE_RATE` of sim time.
+
+    Args:
+      connect: ``HOST:PORT`` or URL of a running viewer, or None.
+      spawn: start a viewer on this machine instead.
+      port: port of a spawned viewer.
+
+    Raises:
+      ViewerUnreachable: no viewer answers; the message says where it looked.
+    """
+
+    def __init__(self, *, connect: str | None = None, spawn: bool = False, port: int = 9876):
+        self.rec = _new_stream(f"live:{time.time_ns()}")
+        if spawn:
+            try:
+                self.rec.spawn(port=port, connect=False)
+            except Exception as exc:  # the viewer binary could not start
+                first_line = str(exc).strip().splitlines()[0].rstrip(".")
+                raise ViewerUnreachable(f"--spawn: could not start a Rerun viewer ({first_line}; put the `rerun` "
+                                        "command of rerun-sdk on PATH)") from None  # fmt: skip
+            url, host, port = _grpc_url(f"127.0.0.1:{port}")
+            if not _reachable(host, port, wait=8.0):
+                raise ViewerUnreachable(
+                    "--spawn: started a Rerun viewer but it does not answer on 127.0.0.1:"
+                    f"{port} (no display on this machine?); open run.rrd later with `rerun run.rrd`"
+                )
+        else:
+            url, host, port = _grpc_url(connect or "127.0.0.1:9876")
+            if not _reachable(host, port, wait=1.0):
+                raise ViewerUnreachable(f"--connect: no Rerun viewer answers at {host}:{port}; start one with `rerun`")
+        self.rec.connect_grpc(url)
+
+    def start(self, controller: str, index: int) -> None:
+        """Send a run's series styles before its first samples."""
+        log_run_styles(self.rec, controller, index, compare=True)
+
+    def chunk(self, controller: str, result: SimResult) -> None:
+        """Stream one chunk of a run (decimated)."""
+        step = max(1, round(1.0 / (LIVE_RATE * result.control_period)))
+        log_run_columns(self.rec, _decimate(result, step), controller, compare=True)
+
+    def finish(self, records: Sequence[RunRecord]) -> None:
+        """Send the scene, the document and the comparison layout once the runs are done."""
+        controllers = [r.controller for r in records]
+        results = [r.result for r in records]
+        log_scene(self.rec, results, True, controllers)
+        self.rec.log(bp.INFO, rr.TextDocument(info_markdown(records), media_type=rr.MediaType.MARKDOWN),
+                     static=True)  # fmt: skip
+        self.rec.send_blueprint(bp.build_blueprint(controllers, True, flight_bounds(results)))
+        self.rec.flush()
+
+    def close(self) -> None:
+        """Flush and disconnect."""
+        self.rec.flush()
+        self.rec.disconnect()
+
+
+def _decimate(result: SimResult, step: int) -> SimResult:
+    """Keep the ticks whose global index is a multiple of ``step`` (chunks need not start on one)."""
+    import dataclasses
+
+    first_tick = round(result.time[0] / result.control_period) if len(result.time) else 0
+    keep = slice((-first_tick) % step, None, step)
+    arrays = {f.name: getattr(result, f.name)[keep] for f in dataclasses.fields(result)
+              if isinstance(getattr(result, f.name), np.ndarray)}  # fmt: skip
+    return dataclasses.replace(result, **arrays)

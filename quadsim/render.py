@@ -1,0 +1,315 @@
+"""Headless video of a recorded run: MuJoCo offscreen rendering from the recorded states.
+
+Frames are rendered from the record (set the pose, update kinematics, render), so a
+video never perturbs the simulation. Rendering runs in worker processes, one
+renderer each over consecutive parts of the run, each encoding its own segment;
+the segments are then joined without re-encoding. Works without a display or GPU:
+``MUJOCO_GL`` is set to ``egl`` or, failing that, ``osmesa`` before MuJoCo is
+imported in the workers.
+"""
+
+from __future__ import annotations
+
+import itertools
+import multiprocessing
+import os
+import subprocess
+import sys
+import tempfile
+from dataclasses import dataclass
+from pathlib import Path
+from types import TracebackType
+
+import numpy as np
+
+from quadsim.errors import RenderError
+
+GL_BACKENDS = ("egl", "osmesa")
+_GL_PACKAGES = {
+    "egl": "Mesa's EGL (Debian/Ubuntu: apt-get install libegl1 libegl-mesa0 libgl1-mesa-dri libgbm1)",
+    "osmesa": "OSMesa (Debian/Ubuntu: apt-get install libosmesa6)",
+}
+TRAIL_POINTS = 400  # segments of the reference and flown paths drawn into the scene
+
+
+def choose_gl_backend() -> str:
+    """The OpenGL backend for offscreen rendering: ``MUJOCO_GL`` if set, else egl, else osmesa.
+
+    Each candidate is tried in a fresh interpreter, since MuJoCo fixes its backend on import.
+
+    Raises:
+      RenderError: no backend works; the message names the system packages to install.
+    """
+    if os.environ.get("MUJOCO_GL"):
+        return os.environ["MUJOCO_GL"]
+    probe = "import mujoco; c = mujoco.GLContext(16, 16); c.make_current(); c.free()"
+    for backend in GL_BACKENDS:
+        env = {**os.environ, "MUJOCO_GL": backend, "PYOPENGL_PLATFORM": backend}
+        result = subprocess.run([sys.executable, "-c", probe], env=env, capture_output=True, timeout=120)
+        if result.returncode == 0:
+            return backend
+    raise RenderError(
+        "offscreen rendering needs an OpenGL backend and none works here; install " + " or ".join(_GL_PACKAGES.values())
+    )
+
+
+@dataclass(frozen=True)
+class VideoSettings:
+    """What to render.
+
+    Attributes:
+      fps: frames per second of simulated time.
+      width, height: frame size, pixels.
+      camera: MJCF camera name.
+    """
+
+    fps: int = 30
+    width: int = 640
+    height: int = 480
+    camera: str = "track"
+
+
+class OffscreenRenderer:
+    """A context-managed MuJoCo renderer tuned for speed, that draws paths and a caption.
+
+    Shadows and reflections are off (about 3× faster on a software rasterizer, and the
+    tracking camera's picture reads as well without them).
+
+    Args:
+      model: the compiled scene.
+      settings: frame size and camera.
+      reference_path: points drawn as a grey line, world frame, m, shape (k, 3).
+    """
+
+    def __init__(self, model, settings: VideoSettings, reference_path: np.ndarray | None = None):
+        import mujoco
+
+        self._mujoco = mujoco
+        self.model, self.settings = model, settings
+        # The offscreen framebuffer must hold the requested frame.
+        model.vis.global_.offwidth = max(model.vis.global_.offwidth, settings.width)
+        model.vis.global_.offheight = max(model.vis.global_.offheight, settings.height)
+        if mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_CAMERA, settings.camera) < 0:
+            cameras = [model.camera(i).name for i in range(model.ncam)]
+            raise RenderError(f"no camera {settings.camera!r} in the scene; cameras: {', '.join(cameras)}")
+        self.data = mujoco.MjData(model)
+        self.renderer = mujoco.Renderer(model, settings.height, settings.width, max_geom=4 * TRAIL_POINTS + 200)
+        self.reference_path = reference_path
+        self._font = None
+
+    def __enter__(self) -> OffscreenRenderer:
+        return self
+
+    def __exit__(self, exc_type: type[BaseException] | None, exc: BaseException | None, tb: TracebackType | None):
+        self.close()
+
+    def close(self) -> None:
+        """Free the GL context."""
+        self.renderer.close()
+
+    def render(self, qpos: np.ndarray, trail: np.ndarray | None = None, caption: str = "") -> np.ndarray:
+        """One frame.
+
+        Args:
+          qpos: the vehicle's position (m) and quaternion (w, x, y, z), shape (7,).
+          trail: flown path so far, world frame, m, shape (k, 3), drawn in the vehicle's colour.
+          caption: text written in the top-left corner.
+
+        Returns:
+          RGB pixels, shape (height, width, 3), uint8.
+        """
+        mj = self._mujoco
+        self.data.qpos[:7] = qpos
+        # Kinematics, centres of mass (the tracking camera follows the subtree's), then cameras.
+        mj.mj_kinematics(self.model, self.data)
+        mj.mj_comPos(self.model, self.data)
+        mj.mj_camlight(self.model, self.data)
+        self.renderer.update_scene(self.data, camera=self.settings.camera)
+        scene = self.renderer.scene
+        scene.flags[mj.mjtRndFlag.mjRND_SHADOW] = False
+        scene.flags[mj.mjtRndFlag.mjRND_REFLECTION] = False
+        if self.reference_path is not None:
+            self._polyline(self.reference_path, (0.75, 0.75, 0.75, 1.0))
+        if trail is not None and len(trail) > 1:
+            self._polyline(trail, (0.95, 0.45, 0.1, 1.0))
+        pixels = self.renderer.render()
+        return self._caption(pixels, caption) if caption else pixels
+
+    def _polyline(self, points: np.ndarray, rgba: tuple[float, float, float, float]) -> None:
+        mj, scene = self._mujoco, self.renderer.scene
+        room = scene.maxgeom - scene.ngeom
+        step = max(1, int(np.ceil((len(points) - 1) / max(room - 1, 1))))
+        points = points[::step]
+        rgba_array = np.array(rgba, dtype=np.float32)
+        for a, b in itertools.pairwise(points):
+            if scene.ngeom >= scene.maxgeom:
+                break
+            geom = scene.geoms[scene.ngeom]
+            mj.mjv_initGeom(geom, mj.mjtGeom.mjGEOM_LINE, np.zeros(3), np.zeros(3), np.zeros(9), rgba_array)
+            mj.mjv_connector(geom, mj.mjtGeom.mjGEOM_LINE, 3.0, a, b)
+            scene.ngeom += 1
+
+    def _caption(self, pixels: np.ndarray, text: str) -> np.ndarray:
+        from PIL import Image, ImageDraw, ImageFont
+
+        if self._font is None:
+            self._font = ImageFont.load_default(size=max(12, self.settings.height // 28))
+        image = Image.fromarray(pixels)
+        draw = ImageDraw.Draw(image)
+        box = draw.multiline_textbbox((10, 8), text, font=self._font)
+        draw.rectangle((box[0] - 6, box[1] - 4, box[2] + 6, box[3] + 4), fill=(0, 0, 0))
+        draw.multiline_text((10, 8), text, font=self._font, fill=(255, 255, 255))
+        return np.asarray(image)
+
+
+def check_camera(vehicle: str, camera: str) -> None:
+    """Raise :class:`ConfigError` naming the scene's cameras if ``camera`` is not one of them."""
+    import mujoco
+
+    from quadsim import assets
+    from quadsim.errors import ConfigError
+
+    model = mujoco.MjModel.from_xml_path(str(assets.scene_path(vehicle)))
+    cameras = [model.camera(i).name for i in range(model.ncam)]
+    if camera not in cameras:
+        raise ConfigError(f"no camera {camera!r} in the {vehicle} scene; cameras: {', '.join(cameras)}",
+                          field="video.camera")  # fmt: skip
+
+
+def frame_ticks(n_ticks: int, control_period: float, fps: int) -> np.ndarray:
+    """Index of the recorded tick shown in each frame: frame j shows t = j/fps.
+
+    Args:
+      n_ticks: number of recorded ticks.
+      control_period: time between ticks, s.
+      fps: frames per second.
+    """
+    duration = n_ticks * control_period
+    n_frames = max(1, int(np.floor(duration * fps + 1e-9)))
+    return np.minimum(np.round(np.arange(n_frames) / fps / control_period).astype(int), n_ticks - 1)
+
+
+@dataclass(frozen=True)
+class _Segment:
+    """What one worker renders and encodes."""
+
+    scene: str
+    settings: VideoSettings
+    qpos: np.ndarray  # (k, 7)
+    trails: list[np.ndarray]  # per frame, (m, 3)
+    captions: list[str]
+    reference_path: np.ndarray
+    output: str
+    backend: str
+
+
+def _render_segment(segment: _Segment, progress) -> None:
+    import imageio.v2 as imageio
+    import mujoco
+
+    model = mujoco.MjModel.from_xml_path(segment.scene)
+    writer = imageio.get_writer(segment.output, format="FFMPEG", mode="I", fps=segment.settings.fps,
+                                codec="libx264", pixelformat="yuv420p", macro_block_size=8,
+                                ffmpeg_log_level="error", quality=7)  # fmt: skip
+    try:
+        with OffscreenRenderer(model, segment.settings, segment.reference_path) as renderer:
+            for qpos, trail, caption in zip(segment.qpos, segment.trails, segment.captions):
+                writer.append_data(renderer.render(qpos, trail, caption))
+                progress.put(1)
+    finally:
+        writer.close()
+
+
+def export_video(result, scene: Path, output: Path, settings: VideoSettings, *, workers: int | None = None,
+                 show_progress: bool = True) -> int:  # fmt: skip
+    """Render a recorded run to an mp4 file.
+
+    Args:
+      result: the run (:class:`quadsim.results.SimResult`).
+      scene: the scene MJCF it ran in.
+      output: the ``.mp4`` to write (through a temporary file, renamed at the end).
+      settings: frame rate, size and camera.
+      workers: rendering processes; default one per core (at most 4).
+      show_progress: draw a progress bar on stderr.
+
+    Returns:
+      the number of frames written.
+
+    Raises:
+      RenderError: no OpenGL backend, an unknown camera, or a worker failed.
+    """
+    backend = choose_gl_backend()
+    ticks = frame_ticks(len(result.time), result.control_period, settings.fps)
+    qpos = np.column_stack([result.position, result.quaternion])[ticks]
+    error = np.linalg.norm(result.position_error, axis=1)
+    stride = max(1, len(result.time) // TRAIL_POINTS)
+    reference = result.reference_position[::stride]
+    trails = [result.position[: k + 1 : stride] for k in ticks]
+    captions = [f"{result.controller}   t = {result.time[k]:5.2f} s   |e| = {error[k] * 1000:7.1f} mm" for k in ticks]
+    workers = max(1, min(workers or min(os.cpu_count() or 1, 4), len(ticks) // 30 or 1))
+    context = multiprocessing.get_context("spawn")
+    # Workers inherit the environment at start, before they import MuJoCo (which fixes its GL
+    # backend on import); this process keeps whatever backend it already has.
+    saved = {k: os.environ.get(k) for k in ("MUJOCO_GL", "PYOPENGL_PLATFORM")}
+    os.environ["MUJOCO_GL"] = os.environ["PYOPENGL_PLATFORM"] = backend
+    try:
+        return _render_in_workers(context, result, scene, output, settings, backend, ticks, qpos, trails, captions,
+                                  reference, workers, show_progress)  # fmt: skip
+    finally:
+        for key, value in saved.items():
+            if value is None:
+                os.environ.pop(key, None)
+            else:
+                os.environ[key] = value
+
+
+def _render_in_workers(context, result, scene, output, settings, backend, ticks, qpos, trails, captions, reference,
+                       workers, show_progress) -> int:  # fmt: skip
+    from tqdm import tqdm
+
+    n = len(ticks)
+    bounds = np.linspace(0, n, workers + 1).astype(int)
+    with tempfile.TemporaryDirectory(prefix="quadsim-video-", dir=output.parent) as tmp:
+        parts = [str(Path(tmp) / f"part{i}.mp4") for i in range(workers)]
+        progress = context.Queue()
+        processes = []
+        for i in range(workers):
+            a, b = bounds[i], bounds[i + 1]
+            segment = _Segment(str(scene), settings, qpos[a:b], trails[a:b], captions[a:b], reference, parts[i],
+                               backend)  # fmt: skip
+            process = context.Process(target=_render_segment, args=(segment, progress), daemon=True)
+            process.start()
+            processes.append(process)
+        with tqdm(total=n, unit="frame", desc=f"rendering {output.name}", disable=not show_progress,
+                  file=sys.stderr, leave=False) as bar:  # fmt: skip
+            done = 0
+            while done < n:
+                try:
+                    done += progress.get(timeout=1.0)
+                    bar.update(1)
+                except Exception:  # queue.Empty: check that the workers are alive
+                    if any(p.exitcode not in (None, 0) for p in processes):
+                        break
+                    if all(p.exitcode == 0 for p in processes):
+                        break
+        for process in processes:
+            process.join()
+        failed = [i for i, p in enumerate(processes) if p.exitcode != 0]
+        if failed:
+            raise RenderError(f"video worker {failed[0]} failed (exit code {processes[failed[0]].exitcode})")
+        _concatenate(parts, output, Path(tmp))
+    return n
+
+
+def _concatenate(parts: list[str], output: Path, tmp: Path) -> None:
+    import imageio_ffmpeg
+
+    listing = tmp / "parts.txt"
+    listing.write_text("".join(f"file '{p}'\n" for p in parts))
+    joined = tmp / "joined.mp4"
+    command = [imageio_ffmpeg.get_ffmpeg_exe(), "-y", "-loglevel", "error", "-f", "concat", "-safe", "0",
+               "-i", str(listing), "-c", "copy", "-movflags", "+faststart", str(joined)]  # fmt: skip
+    result = subprocess.run(command, capture_output=True, text=True)
+    if result.returncode != 0:
+        raise RenderError(f"joining the video segments failed: {result.stderr.strip().splitlines()[-1:]}")
+    os.replace(joined, output)

@@ -1,0 +1,121 @@
+"""Rerun recordings: entity paths, one sample per tick, embedded blueprint, comparisons, live streaming."""
+
+from __future__ import annotations
+
+import shutil
+import socket
+import subprocess
+import time
+from collections import Counter
+
+import pytest
+
+from quadsim import blueprint as bp
+from quadsim.cli import main
+from quadsim.recording import write_recording
+from quadsim.runs import run_scenario
+from quadsim.scenario import load_scenario
+
+rerun_chunk = pytest.importorskip("rerun.chunk")
+
+PLOTS = [plot.entity for plots in bp.TABS.values() for plot in plots]
+
+
+def rows_per_entity(path) -> Counter:
+    rows: Counter = Counter()
+    for chunk in rerun_chunk.RrdReader(path).stream():
+        if not chunk.is_static:
+            rows[chunk.entity_path] += chunk.num_rows
+    return rows
+
+
+def static_entities(path) -> set[str]:
+    return {c.entity_path for c in rerun_chunk.RrdReader(path).stream() if c.is_static}
+
+
+@pytest.fixture(scope="module")
+def paper_short():
+    scenario = load_scenario("paper_table2", ["duration=3"])
+    return [run_scenario(scenario, name) for name in ("eso-dsmc", "pd")]
+
+
+def test_run_recording_has_every_signal_once_per_tick(tmp_path, paper_short):
+    outcome = paper_short[0]
+    path = tmp_path / "run.rrd"
+    write_recording(path, [outcome.record()], compare=False)
+    rows = rows_per_entity(path)
+    n = len(outcome.result.time)
+    assert n == 3000
+    for entity in [*PLOTS, bp.QUAD, bp.MOMENT_ARROW]:
+        assert rows[f"/{entity}"] == n, entity
+    statics = static_entities(path)
+    for entity in (bp.FLOOR, bp.REFERENCE_PATH, bp.FLOWN_PATH, bp.INFO, f"{bp.QUAD}/hub", f"{bp.QUAD}/rotors"):
+        assert f"/{entity}" in statics, entity
+    reader = rerun_chunk.RrdReader(path)
+    assert len(reader.recordings()) == 1
+    assert len(reader.blueprints()) == 1, "the viewer layout must be embedded"
+
+
+def test_compare_recording_holds_every_controller(tmp_path, paper_short):
+    path = tmp_path / "compare.rrd"
+    write_recording(path, [o.record() for o in paper_short], compare=True)
+    rows = rows_per_entity(path)
+    for controller in ("eso-dsmc", "pd"):
+        for entity in PLOTS:
+            assert rows[f"/{controller}/{entity}"] == 3000, (controller, entity)
+    assert rows["/reference/plots/position/x"] == 3000
+
+
+def test_run_writes_recordings_and_no_record_writes_none(tmp_path):
+    assert main(["run", "paper_table2", "--out", str(tmp_path / "a"), "--set", "duration=1"]) == 1
+    assert (tmp_path / "a" / "paper-table2__eso-dsmc" / "run.rrd").is_file()
+    assert (tmp_path / "a" / "paper-table2__pd" / "run.rrd").is_file()
+    assert (tmp_path / "a" / "paper-table2__compare.rrd").is_file()
+    assert main(["run", "paper_table2", "--out", str(tmp_path / "b"), "--set", "duration=1", "--no-record"]) == 1
+    assert not list((tmp_path / "b").rglob("*.rrd"))
+    assert (tmp_path / "b" / "paper-table2__eso-dsmc" / "metrics.json").is_file()
+
+
+def _free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def test_connect_to_a_missing_viewer_says_so_and_still_writes(tmp_path, capsys):
+    port = _free_port()
+    code = main(["run", "hover", "-c", "pd", "--out", str(tmp_path), "--set", "duration=0.5",
+                 "--connect", f"127.0.0.1:{port}"])  # fmt: skip
+    err = capsys.readouterr().err
+    assert code == 1
+    assert f"no Rerun viewer answers at 127.0.0.1:{port}" in err and err.count("\n") == 1
+    assert (tmp_path / "hover__pd" / "metrics.json").is_file()
+    assert (tmp_path / "hover__pd" / "run.rrd").is_file()
+
+
+@pytest.mark.skipif(shutil.which("rerun") is None, reason="the `rerun` command of rerun-sdk is not on PATH")
+@pytest.mark.filterwarnings("ignore:RRD file has no footer")  # the server's --save writes the streaming format
+def test_connect_streams_the_run_live(tmp_path):
+    port = _free_port()
+    saved = tmp_path / "live.rrd"
+    server = subprocess.Popen(["rerun", "--serve-grpc", "--port", str(port), "--save", str(saved)],
+                              stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)  # fmt: skip
+    try:
+        deadline = time.monotonic() + 20
+        while time.monotonic() < deadline:
+            try:
+                socket.create_connection(("127.0.0.1", port), timeout=0.5).close()
+                break
+            except OSError:
+                time.sleep(0.2)
+        code = main(["run", "hover", "--out", str(tmp_path / "out"), "--set", "duration=3", "--no-record",
+                     "--connect", f"127.0.0.1:{port}"])  # fmt: skip
+        assert code == 0
+        time.sleep(1.0)
+    finally:
+        server.terminate()
+        server.wait(timeout=20)
+    rows = rows_per_entity(saved)
+    # decimated to 50 Hz of sim time: 3 s → 150 samples per controller
+    for controller in ("eso-dsmc", "dsmc", "pd"):
+        assert rows[f"/{controller}/plots/position/x"] == 150
