@@ -74,9 +74,58 @@ def bench_single_run(integrator: str = "Euler") -> dict:
     }
 
 
+def bench_recording() -> dict:
+    """What recording adds: in-process cost per run, and `quadsim run` wall time with and without it."""
+    import subprocess
+    import sys
+    import tempfile
+
+    from quadsim.recording import write_recording
+    from quadsim.runs import run_scenario
+
+    scenario = load_scenario("paper_table2")
+    outcome = run_scenario(scenario, "eso-dsmc")
+    record = outcome.record()
+    with tempfile.TemporaryDirectory() as tmp:
+        write_s = best_of(lambda: write_recording(Path(tmp) / "run.rrd", [record], compare=False))
+        command = [sys.executable, "-m", "quadsim", "run", "--out", tmp]
+        with_rec = best_of(lambda: subprocess.run(command, capture_output=True), repeats=5)
+        without = best_of(lambda: subprocess.run([*command, "--no-record"], capture_output=True), repeats=5)
+    return {
+        "simulate_s": round(outcome.wall_time, 4),
+        "write_run_rrd_s": round(write_s, 4),
+        "cli_paper_run_with_recording_s": round(with_rec, 3),
+        "cli_paper_run_no_record_s": round(without, 3),
+        "cli_recording_overhead": round(with_rec / without - 1, 3),
+        "target_overhead": 0.20,
+    }
+
+
+def bench_video() -> dict:
+    """Wall time to export the paper run's video (12 s, 30 fps, 640×480) beside its length."""
+    import tempfile
+
+    from quadsim import assets
+    from quadsim.render import VideoSettings, export_video
+    from quadsim.runs import run_scenario
+
+    result = run_scenario(load_scenario("paper_table2"), "eso-dsmc").result
+    out = {}
+    with tempfile.TemporaryDirectory() as tmp:
+        for workers in (1, 2):
+            seconds = best_of(lambda w=workers: export_video(result, assets.scene_path(), Path(tmp) / "run.mp4",
+                                                             VideoSettings(), workers=w, show_progress=False),
+                              repeats=3)  # fmt: skip
+            out[f"export_s_{workers}_workers"] = round(seconds, 2)
+    out.update(video_length_s=12.0, frames=360, target_s=12.0)
+    return out
+
+
 BENCHMARKS: dict[str, Callable[[], dict]] = {
     "single_run": bench_single_run,
     "integrators": lambda: {name: bench_single_run(name) for name in ("Euler", "implicitfast", "RK4")},
+    "recording": bench_recording,
+    "video": bench_video,
 }
 
 
@@ -96,5 +145,5 @@ def main(argv: list[str] | None = None) -> int:
     return 0
 
 
-if __name__ == "__main__":
+if __name__ == "__main__":  # the guard also keeps the video workers (spawned) from rerunning it
     raise SystemExit(main())

@@ -55,7 +55,7 @@ def _video_flags(parser: argparse.ArgumentParser) -> None:
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point; returns the exit code (0 ok, 1 a run failed or missed a bound, 2 bad input)."""
     args = build_parser().parse_args(argv)
-    from quadsim.errors import QuadsimError
+    from quadsim.errors import QuadsimError, RecordingError, RenderError
 
     try:
         if args.command == "run":
@@ -65,6 +65,9 @@ def main(argv: Sequence[str] | None = None) -> int:
         if args.command == "video":
             return _video(args)
         return _list()
+    except (RenderError, RecordingError) as exc:  # the machine, not the input; the message says what to do
+        print(f"quadsim: error: {exc}", file=sys.stderr)
+        return EXIT_FAILED
     except QuadsimError as exc:
         print(f"quadsim: error: {exc}", file=sys.stderr)
         return EXIT_BAD_INPUT
@@ -100,7 +103,7 @@ def _run(args: argparse.Namespace) -> int:
             directory = run_directory(args.out, scenario, name)
             write_outcome(outcome, directory)
             if writer is not None:
-                writer.submit(directory / "run.rrd", [outcome.record()], compare=False)
+                writer.submit(directory / "run.rrd", outcome.record())
             if settings is not None:
                 from quadsim import assets
                 from quadsim.render import export_video
@@ -108,8 +111,7 @@ def _run(args: argparse.Namespace) -> int:
                 export_video(outcome.result, assets.scene_path(scenario.vehicle), directory / "run.mp4", settings)
             outcomes.append(outcome)
         if writer is not None and len(outcomes) > 1:
-            writer.submit(Path(args.out) / f"{scenario.name}__compare.rrd", [o.record() for o in outcomes],
-                          compare=True)  # fmt: skip
+            writer.submit_comparison(Path(args.out) / f"{scenario.name}__compare.rrd")
     if live is not None:
         live.finish([o.record() for o in outcomes])
         live.close()
@@ -123,7 +125,8 @@ def _open_live_viewer(args: argparse.Namespace):
     """The live viewer asked for, or (None, why it could not be reached)."""
     if not (args.spawn or args.connect):
         return None, None
-    from quadsim.recording import LiveViewer, ViewerUnreachable
+    from quadsim.errors import ViewerUnreachable
+    from quadsim.recording import LiveViewer
 
     try:
         return LiveViewer(connect=args.connect, spawn=args.spawn), None

@@ -66,3 +66,11 @@ class SimulationDiverged(QuadsimError, RuntimeError):
 
 class RenderError(QuadsimError, RuntimeError):
     """Offscreen rendering is impossible on this machine; the message names what to install."""
+
+
+class RecordingError(QuadsimError, RuntimeError):
+    """A Rerun recording could not be written; the message says which file and why."""
+
+
+class ViewerUnreachable(QuadsimError, RuntimeError):
+    """No Rerun viewer could be reached for live streaming; the message says where quadsim looked."""

@@ -8,26 +8,26 @@ does not import rerun itself, so the command line stays light.
 from __future__ import annotations
 
 import multiprocessing
-from collections.abc import Sequence
 from pathlib import Path
 from types import TracebackType
 
-from quadsim.errors import QuadsimError
+from quadsim.errors import RecordingError
 from quadsim.results import RunRecord
-
-
-class RecordingError(QuadsimError, RuntimeError):
-    """A recording could not be written; the message says which and why."""
 
 
 def _writer_main(jobs, errors) -> None:
     from quadsim.recording import write_recording  # the rerun import happens here, in parallel
 
+    seen: list[RunRecord] = []
     while True:
         job = jobs.get()
         if job is None:
             return
         path, records, compare = job
+        if records is None:
+            records = list(seen)
+        else:
+            seen.extend(records)
         try:
             write_recording(Path(path), records, compare=compare)
         except Exception as exc:  # reported to the parent, which raises it
@@ -48,23 +48,29 @@ class RecordingWriter:
         context = multiprocessing.get_context(method)
         self._jobs = context.Queue()
         self._errors = context.Queue()
-        self._process = context.Process(target=_writer_main, args=(self._jobs, self._errors), daemon=True)
+        self._processes = [context.Process(target=_writer_main, args=(self._jobs, self._errors), daemon=True)]
 
     def __enter__(self) -> RecordingWriter:
-        self._process.start()
+        for process in self._processes:
+            process.start()
         return self
 
-    def submit(self, path: Path, records: Sequence[RunRecord], *, compare: bool) -> None:
-        """Queue one recording: ``records`` written to ``path`` (see :func:`quadsim.recording.write_recording`)."""
-        self._jobs.put((str(path), list(records), compare))
+    def submit(self, path: Path, record: RunRecord) -> None:
+        """Queue the recording of one run (see :func:`quadsim.recording.write_recording`)."""
+        self._jobs.put((str(path), [record], False))
+
+    def submit_comparison(self, path: Path) -> None:
+        """Queue a comparison of every run submitted so far (they are already in the worker)."""
+        self._jobs.put((str(path), None, True))
 
     def __exit__(self, exc_type: type[BaseException] | None, exc: BaseException | None, tb: TracebackType | None):
-        self._jobs.put(None)
-        self._process.join()
+        for _ in self._processes:
+            self._jobs.put(None)
+        for process in self._processes:
+            process.join()
         failures = []
         while not self._errors.empty():
             failures.append(self._errors.get())
-        if self._process.exitcode != 0:
-            failures.append(f"the recording process exited with code {self._process.exitcode}")
+        failures += [f"a recording process exited with code {p.exitcode}" for p in self._processes if p.exitcode]
         if failures and exc is None:
             raise RecordingError("could not write the recording " + failures[0])

@@ -17,6 +17,7 @@ import numpy as np
 import rerun as rr
 
 from quadsim import blueprint as bp
+from quadsim.errors import ViewerUnreachable
 from quadsim.results import RunRecord, SimResult
 from quadsim.rotations import quat_to_matrix_array, wxyz_to_xyzw
 
@@ -25,10 +26,6 @@ ARM_LENGTH = 0.2  # m, the vehicle's visual arms (assets/quadcopter)
 FORCE_ARROW_SCALE = 0.2  # m per N
 ANGULAR_ARROW_SCALE = 0.05  # m per rad/s²
 LIVE_RATE = 50.0  # Hz of simulated time streamed to a live viewer
-
-
-class ViewerUnreachable(RuntimeError):
-    """No Rerun viewer could be reached for live streaming; the message says what was tried."""
 
 
 def _times(time_s: np.ndarray) -> list[rr.TimeColumn]:

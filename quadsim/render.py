@@ -29,7 +29,10 @@ _GL_PACKAGES = {
     "egl": "Mesa's EGL (Debian/Ubuntu: apt-get install libegl1 libegl-mesa0 libgl1-mesa-dri libgbm1)",
     "osmesa": "OSMesa (Debian/Ubuntu: apt-get install libosmesa6)",
 }
-TRAIL_POINTS = 400  # segments of the reference and flown paths drawn into the scene
+TRAIL_POINTS = 150  # segments of the reference and flown paths drawn into the scene (one draw call each)
+
+
+_chosen_backend: list[str] = []
 
 
 def choose_gl_backend() -> str:
@@ -42,11 +45,14 @@ def choose_gl_backend() -> str:
     """
     if os.environ.get("MUJOCO_GL"):
         return os.environ["MUJOCO_GL"]
+    if _chosen_backend:
+        return _chosen_backend[0]
     probe = "import mujoco; c = mujoco.GLContext(16, 16); c.make_current(); c.free()"
     for backend in GL_BACKENDS:
         env = {**os.environ, "MUJOCO_GL": backend, "PYOPENGL_PLATFORM": backend}
         result = subprocess.run([sys.executable, "-c", probe], env=env, capture_output=True, timeout=120)
         if result.returncode == 0:
+            _chosen_backend.append(backend)
             return backend
     raise RenderError(
         "offscreen rendering needs an OpenGL backend and none works here; install " + " or ".join(_GL_PACKAGES.values())
@@ -210,7 +216,8 @@ def _render_segment(segment: _Segment, progress) -> None:
     model = mujoco.MjModel.from_xml_path(segment.scene)
     writer = imageio.get_writer(segment.output, format="FFMPEG", mode="I", fps=segment.settings.fps,
                                 codec="libx264", pixelformat="yuv420p", macro_block_size=8,
-                                ffmpeg_log_level="error", quality=7)  # fmt: skip
+                                ffmpeg_log_level="error", quality=7,
+                                output_params=["-preset", "veryfast", "-threads", "1"])  # fmt: skip
     try:
         with OffscreenRenderer(model, segment.settings, segment.reference_path) as renderer:
             for qpos, trail, caption in zip(segment.qpos, segment.trails, segment.captions):
@@ -250,8 +257,12 @@ def export_video(result, scene: Path, output: Path, settings: VideoSettings, *, 
     context = multiprocessing.get_context("spawn")
     # Workers inherit the environment at start, before they import MuJoCo (which fixes its GL
     # backend on import); this process keeps whatever backend it already has.
-    saved = {k: os.environ.get(k) for k in ("MUJOCO_GL", "PYOPENGL_PLATFORM")}
+    # One rasterizer thread per worker: llvmpipe would otherwise start a thread per core in
+    # every worker, and the workers would fight over the cores (measured: 1.4× slower).
+    saved = {k: os.environ.get(k) for k in ("MUJOCO_GL", "PYOPENGL_PLATFORM", "LP_NUM_THREADS")}
     os.environ["MUJOCO_GL"] = os.environ["PYOPENGL_PLATFORM"] = backend
+    if workers > 1:
+        os.environ["LP_NUM_THREADS"] = "1"
     try:
         return _render_in_workers(context, result, scene, output, settings, backend, ticks, qpos, trails, captions,
                                   reference, workers, show_progress)  # fmt: skip
