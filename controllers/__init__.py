@@ -14,6 +14,7 @@ from typing import Any
 from controllers.base import Controller, ControllerFactory, ControllerOutput, gains_from_mapping
 from controllers.eso_dsmc import EsoDsmcController, EsoDsmcGains
 from controllers.pd import PdController, PdGains
+from controllers.se3 import Se3Controller, Se3Gains
 from quadsim.errors import ConfigError
 from quadsim.types import VehicleParams
 
@@ -26,6 +27,8 @@ __all__ = [
     "EsoDsmcGains",
     "PdController",
     "PdGains",
+    "Se3Controller",
+    "Se3Gains",
     "make_controller",
     "resolve_gains",
 ]
@@ -64,6 +67,9 @@ REGISTRY: dict[str, ControllerSpec] = {
             EsoDsmcGains(observer=False),
         ),
         ControllerSpec("pd", "cascaded PD baseline (position PD, attitude PD), no observer", PdController, PdGains()),
+        ControllerSpec(
+            "se3", "geometric tracking control on SE(3) (Lee, Leok, McClamroch 2010)", Se3Controller, Se3Gains()
+        ),
     )
 }
 

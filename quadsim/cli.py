@@ -26,12 +26,25 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("--out", type=Path, default=Path("recordings"), help="output folder (default: recordings/)")
     run.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
                      help="override a scenario field by dotted path, e.g. --set duration=3 (repeatable)")  # fmt: skip
+    run.add_argument("--plant", choices=("mujoco", "ideal"),
+                     help="plant model: MuJoCo rigid body (default) or the paper's own equations")  # fmt: skip
     run.add_argument("--no-record", action="store_true", help="do not write the Rerun recording run.rrd")
     live = run.add_mutually_exclusive_group()
     live.add_argument("--spawn", action="store_true", help="stream to a new Rerun viewer as the run goes")
     live.add_argument("--connect", metavar="ADDR", help="stream to a running Rerun viewer (HOST:PORT or URL)")
     run.add_argument("--video", action="store_true", help="also write run.mp4 (headless offscreen rendering)")
     _video_flags(run)
+
+    compare = sub.add_parser("compare", help="run controllers on one scenario; write a table and figures")
+    compare.add_argument("scenario", nargs="?", default=None, help="scenario file or bundled name (default: paper)")
+    compare.add_argument("--controller", "-c", action="append", metavar="NAME",
+                         help="controller to compare (repeatable; default: the scenario's list)")  # fmt: skip
+    compare.add_argument("--out", type=Path, default=Path("recordings"), help="output folder (default: recordings/)")
+    compare.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE")
+    compare.add_argument("--plant", choices=("mujoco", "ideal"), help="plant model (default: the scenario's)")
+
+    report = sub.add_parser("report", help="regenerate docs/paper-reproduction.md and its figures")
+    report.add_argument("--out", type=Path, default=Path("docs"), help="documentation folder (default: docs/)")
 
     video = sub.add_parser("video", help="render a finished run's run.mp4 again")
     video.add_argument("run_dir", type=Path, help="a run folder, e.g. recordings/paper-table2__eso-dsmc")
@@ -64,6 +77,10 @@ def main(argv: Sequence[str] | None = None) -> int:
             return _check(args)
         if args.command == "video":
             return _video(args)
+        if args.command == "compare":
+            return _compare(args)
+        if args.command == "report":
+            return _report(args)
         return _list()
     except (RenderError, RecordingError) as exc:  # the machine, not the input; the message says what to do
         print(f"quadsim: error: {exc}", file=sys.stderr)
@@ -78,7 +95,7 @@ def _run(args: argparse.Namespace) -> int:
     from quadsim.scenario import load_scenario
     from quadsim.tables import outcomes_table
 
-    scenario = load_scenario(args.scenario, args.overrides)
+    scenario = load_scenario(args.scenario, _with_plant(args))
     names = args.controller or [c.name for c in scenario.controllers]
     for name in names:  # every name is checked before anything runs or is written
         try:
@@ -119,6 +136,40 @@ def _run(args: argparse.Namespace) -> int:
     print(outcomes_table(outcomes))
     print(f"outputs in {args.out}/{scenario.name}__<controller>/")
     return EXIT_OK if all(o.ok for o in outcomes) and not live_error else EXIT_FAILED
+
+
+def _with_plant(args: argparse.Namespace) -> list[str]:
+    """The ``--set`` overrides, plus ``plant.model`` when ``--plant`` is given."""
+    return [*args.overrides, *([f"plant.model={args.plant}"] if getattr(args, "plant", None) else [])]
+
+
+def _compare(args: argparse.Namespace) -> int:
+    from quadsim.compare import Variant, run_variants, text_table, write_comparison
+    from quadsim.scenario import load_scenario
+
+    overrides = _with_plant(args)
+    scenario = load_scenario(args.scenario, overrides)
+    names = args.controller or [c.name for c in scenario.controllers]
+    for name in names:
+        try:
+            scenario.controller(name)
+        except Exception as exc:
+            raise type(exc)(f"--controller {name}: {exc}") from None
+    runs = run_variants(scenario.source, [Variant(name, name) for name in names], overrides)
+    out = Path(args.out) / f"{scenario.name}__compare"
+    write_comparison(runs, out, title=f"{scenario.name}: {scenario.description}")
+    print(f"{scenario.name}: {scenario.description} ({scenario.plant_model} plant)")
+    print(text_table(runs))
+    print(f"table and figures in {out}/ (compare.md, compare.json, figures/)")
+    return EXIT_OK if all(r.record.result.completed for r in runs) else EXIT_FAILED
+
+
+def _report(args: argparse.Namespace) -> int:
+    from quadsim.report import write_report
+
+    path = write_report(Path(args.out))
+    print(f"wrote {path} and its figures")
+    return EXIT_OK
 
 
 def _open_live_viewer(args: argparse.Namespace):

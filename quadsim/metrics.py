@@ -27,6 +27,8 @@ class Metrics:
       disturbance_estimate_rmse_per_axis: the same per channel (roll, pitch, yaw), rad/s².
       thrust_total_variation: Σ|ΔT| over the run, N (the chattering index).
       moment_total_variation: Σ|ΔM| about body x, y, z, N·m.
+      moment_power_above_10hz: share of the moments' power (mean removed, t ≥ transient, all three
+        axes) at frequencies above 10 Hz, 0–1: chattering shows up here.
     """
 
     position_rmse: float | None
@@ -38,6 +40,7 @@ class Metrics:
     disturbance_estimate_rmse_per_axis: list[float] | None
     thrust_total_variation: float | None
     moment_total_variation: list[float] | None
+    moment_power_above_10hz: float | None = None
 
     def as_dict(self) -> dict[str, float | list[float] | None]:
         """Plain values for JSON."""
@@ -46,7 +49,7 @@ class Metrics:
 
 METRIC_NAMES: tuple[str, ...] = tuple(
     name for name in Metrics.__dataclass_fields__ if name not in ("disturbance_estimate_rmse_per_axis",)
-)
+)  # the ones [expect] may bound (with SCALAR_METRICS below)
 SCALAR_METRICS: tuple[str, ...] = tuple(n for n in METRIC_NAMES if n != "moment_total_variation")
 
 
@@ -72,6 +75,28 @@ def settling_time(time: np.ndarray, error_norm: np.ndarray, band: float) -> floa
         return float(time[0])
     last = outside[-1]
     return float(time[last + 1]) if last + 1 < len(time) else None
+
+
+def power_share_above(signal: np.ndarray, dt: float, cutoff: float) -> float | None:
+    """Share of a signal's power above ``cutoff`` Hz, its mean removed.
+
+    Args:
+      signal: samples, shape (n,) or (n, k) (the powers of the k columns are summed).
+      dt: sample period, s.
+      cutoff: frequency, Hz.
+
+    Returns:
+      a fraction in [0, 1], or None for fewer than 16 samples or a constant signal.
+    """
+    x = np.asarray(signal, dtype=float)
+    if x.ndim == 1:
+        x = x[:, None]
+    if len(x) < 16 or not np.isfinite(x).all():
+        return None
+    spectrum = np.abs(np.fft.rfft(x - x.mean(axis=0), axis=0)) ** 2
+    frequency = np.fft.rfftfreq(len(x), dt)
+    total = spectrum.sum()
+    return float(spectrum[frequency > cutoff].sum() / total) if total > 0 else None
 
 
 def compute_metrics(result: SimResult, transient: float, settle_band: float) -> Metrics:
@@ -109,6 +134,9 @@ def compute_metrics(result: SimResult, transient: float, settle_band: float) -> 
         thrust_total_variation=_finite_or_none(float(np.abs(np.diff(result.thrust)).sum())) if len(time) else None,
         moment_total_variation=[float(v) for v in np.abs(np.diff(result.moment, axis=0)).sum(axis=0)]
         if len(time)
+        else None,
+        moment_power_above_10hz=power_share_above(result.moment[window], result.control_period, 10.0)
+        if has_window
         else None,
     )
 

@@ -96,7 +96,7 @@ def run_scenario(
       ConfigError: the controller is not registered.
     """
     choice = scenario.controller(controller)
-    with MujocoQuadPlant(scenario.timestep, scenario.plant, assets.scene_path(scenario.vehicle)) as plant:
+    with make_plant(scenario) as plant:
         law = make_controller(choice.name, choice.gains, plant.nominal_params, scenario.control_period)
         start = time.perf_counter()
         result = simulate(
@@ -107,6 +107,18 @@ def run_scenario(
         wall = time.perf_counter() - start
     metrics = compute_metrics(result, scenario.metrics.transient, scenario.metrics.settle_band)
     return RunOutcome(scenario, choice.name, result, metrics, check_expectations(metrics, dict(scenario.expect)), wall)
+
+
+def make_plant(scenario: Scenario):
+    """The scenario's plant (``[plant] model``), ready to be entered with ``with``."""
+    if scenario.plant_model == "ideal":
+        from quadsim.ideal_plant import IdealQuadPlant
+        from quadsim.plant import compile_vehicle, params_from_model
+        from quadsim.types import PlantOverrides
+
+        model = compile_vehicle(assets.scene_path(scenario.vehicle), PlantOverrides(), scenario.timestep)
+        return IdealQuadPlant(scenario.timestep, scenario.plant, params_from_model(model))
+    return MujocoQuadPlant(scenario.timestep, scenario.plant, assets.scene_path(scenario.vehicle))
 
 
 def run_directory(out: Path, scenario: Scenario, controller: str) -> Path:

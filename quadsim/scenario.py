@@ -99,6 +99,7 @@ class Scenario:
       reference: desired trajectory.
       disturbances: injected disturbances.
       plant: physical-parameter overrides of the simulated vehicle.
+      plant_model: ``"mujoco"`` (full rigid body) or ``"ideal"`` (the paper's decoupled equations).
       metrics: metric settings.
       expect: upper bounds by metric name.
       limits: divergence limits.
@@ -120,6 +121,7 @@ class Scenario:
     reference: ExpressionReference
     disturbances: tuple[Disturbance, ...]
     plant: PlantOverrides
+    plant_model: str
     metrics: MetricsConfig
     expect: Mapping[str, float]
     limits: Limits
@@ -397,7 +399,7 @@ def _validate(data: dict[str, Any], source: str, text: str, overrides: tuple[str
     initial = _initial(top.get("initial", {}))
     reference = _reference(top.get("reference", {}))
     disturbances = _disturbances(top.get("disturbance", []), seed)
-    plant = _plant(top.get("plant", {}))
+    plant_model, plant = _plant(top.get("plant", {}))
     metrics = _metrics(top.get("metrics", {}))
     expect = _expect(top.get("expect", {}))
     limits = _limits(top.get("limits", {}))
@@ -407,7 +409,8 @@ def _validate(data: dict[str, Any], source: str, text: str, overrides: tuple[str
     return Scenario(
         name=name, description=description, source=path, text=text, overrides=overrides, duration=duration,
         timestep=timestep, control_period=control_period, seed=seed, controllers=controllers, vehicle=vehicle,
-        initial=initial, reference=reference, disturbances=disturbances, plant=plant, metrics=metrics,
+        initial=initial, reference=reference, disturbances=disturbances, plant=plant, plant_model=plant_model,
+        metrics=metrics,
         expect=expect, limits=limits, video=video, raw=data,
     )  # fmt: skip
 
@@ -529,8 +532,14 @@ def _entry_seed(seed: int, index: int) -> int:
     return int(np.random.SeedSequence([seed, index]).generate_state(1)[0])
 
 
-def _plant(value: Any) -> PlantOverrides:
+PLANT_MODELS = ("mujoco", "ideal")
+
+
+def _plant(value: Any) -> tuple[str, PlantOverrides]:
     t = _Table(value, "plant")
+    model = t.string("model", "mujoco")
+    if model not in PLANT_MODELS:
+        raise ConfigError(f"unknown plant model {model!r}; use one of {', '.join(PLANT_MODELS)}", field="plant.model")
     plant = PlantOverrides(
         mass=t.number("mass", positive=True) if "mass" in t.data else None,
         inertia=t.vector("inertia", scalar_ok=True, positive=True) if "inertia" in t.data else None,
@@ -543,7 +552,7 @@ def _plant(value: Any) -> PlantOverrides:
     )
     t.used.update(("mass", "inertia", "translational_drag", "rotational_drag"))
     t.finish()
-    return plant
+    return model, plant
 
 
 def _metrics(value: Any) -> MetricsConfig:

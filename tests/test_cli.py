@@ -77,3 +77,31 @@ def test_help_and_module_entry_point_stay_light():
     assert out.strip().endswith("[]")
     result = subprocess.run([sys.executable, "-m", "quadsim", "--help"], capture_output=True, text=True)
     assert result.returncode == 0 and "run" in result.stdout
+
+
+def test_compare_writes_table_json_and_figures(tmp_path, capsys):
+    assert (
+        main(["compare", "hover", "-c", "eso-dsmc", "-c", "pd", "--out", str(tmp_path), "--set", "duration=2.5"]) == 0
+    )
+    out = capsys.readouterr().out
+    assert "eso-dsmc" in out and "pd" in out and "power > 10 Hz" in out
+    folder = tmp_path / "hover__compare"
+    doc = json.loads((folder / "compare.json").read_text())
+    assert [row["label"] for row in doc] == ["eso-dsmc", "pd"]
+    assert "| eso-dsmc | completed |" in (folder / "compare.md").read_text()
+    for name in ("position", "path3d", "attitude", "controls", "observer", "error"):
+        for suffix in ("png", "svg"):
+            assert (folder / "figures" / f"{name}.{suffix}").stat().st_size > 1000
+
+
+def test_compare_on_the_ideal_plant(tmp_path, capsys):
+    assert (
+        main(["compare", "hover", "-c", "pd", "--plant", "ideal", "--out", str(tmp_path), "--set", "duration=1"]) == 0
+    )
+    assert "(ideal plant)" in capsys.readouterr().out
+
+
+def test_compare_rejects_an_unknown_controller(tmp_path, capsys):
+    assert main(["compare", "hover", "-c", "lqr", "--out", str(tmp_path)]) == 2
+    assert "--controller lqr: unknown controller" in capsys.readouterr().err
+    assert not tmp_path.joinpath("hover__compare").exists()

@@ -1,0 +1,151 @@
+"""Run one scenario for several controllers or variants, in worker processes, and tabulate them."""
+
+from __future__ import annotations
+
+import json
+import multiprocessing
+import os
+from collections.abc import Sequence
+from concurrent.futures import ProcessPoolExecutor
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from quadsim.results import RunRecord
+
+TABLE_COLUMNS = (
+    ("RMSE [m]", "position_rmse", "{:.4f}"),
+    ("max [m]", "position_max_error", "{:.4f}"),
+    ("settle [s]", "settling_time", "{:.2f}"),
+    ("max tilt [°]", "max_tilt", "deg"),
+    ("d̂ RMSE [rad/s²]", "disturbance_estimate_rmse", "{:.3f}"),
+    ("TV moments [N·m]", "moment_total_variation", "sum"),
+    ("power > 10 Hz", "moment_power_above_10hz", "{:.2%}"),
+)
+
+
+@dataclass(frozen=True)
+class Variant:
+    """One row of a comparison: a controller with scenario overrides.
+
+    Attributes:
+      label: the row's name.
+      controller: registry name.
+      overrides: ``KEY=VALUE`` assignments applied to the scenario for this row only.
+      note: what the row shows.
+    """
+
+    label: str
+    controller: str
+    overrides: tuple[str, ...] = ()
+    note: str = ""
+
+
+@dataclass(frozen=True)
+class VariantRun:
+    """A variant and its run.
+
+    Attributes:
+      variant: what was run.
+      record: the run's record and metrics.
+    """
+
+    variant: Variant
+    record: RunRecord
+    extras: dict = field(default_factory=dict)
+
+
+def _run_one(job: tuple[str, tuple[str, ...], Variant]) -> VariantRun:
+    from quadsim.runs import run_scenario
+    from quadsim.scenario import load_scenario
+
+    path, base_overrides, variant = job
+    scenario = load_scenario(path, [*base_overrides, *variant.overrides])
+    return VariantRun(variant, run_scenario(scenario, variant.controller).record())
+
+
+def run_variants(scenario: str | Path, variants: Sequence[Variant], overrides: Sequence[str] = (),
+                 workers: int | None = None) -> list[VariantRun]:  # fmt: skip
+    """Run every variant of one scenario (same seed and disturbances), in parallel when there are several.
+
+    Args:
+      scenario: scenario file or bundled name.
+      variants: the rows.
+      overrides: ``KEY=VALUE`` applied to every row before its own.
+      workers: processes; default one per core.
+
+    Raises:
+      ConfigError: a scenario, override or controller is invalid (checked before anything runs).
+    """
+    from quadsim.scenario import load_scenario, resolve_scenario_path
+
+    path = str(resolve_scenario_path(scenario))
+    for variant in variants:  # validate every row first: nothing runs on bad input
+        load_scenario(path, [*overrides, *variant.overrides]).controller(variant.controller)
+    jobs = [(path, tuple(overrides), v) for v in variants]
+    workers = min(len(jobs), workers or os.cpu_count() or 1)
+    if workers <= 1:
+        return [_run_one(job) for job in jobs]
+    method = "fork" if "fork" in multiprocessing.get_all_start_methods() else "spawn"
+    with ProcessPoolExecutor(workers, mp_context=multiprocessing.get_context(method)) as pool:
+        return list(pool.map(_run_one, jobs))
+
+
+def _cell(metrics: dict, key: str, fmt: str) -> str:
+    import math
+
+    value = metrics.get(key)
+    if value is None:
+        return "–"
+    if fmt == "deg":
+        return f"{math.degrees(value):.1f}"
+    if fmt == "sum":
+        return f"{sum(value):.0f}"
+    return fmt.format(value)
+
+
+def markdown_table(runs: Sequence[VariantRun], *, notes: bool = False) -> str:
+    """A Markdown table: one row per run, status and the comparison metrics."""
+    header = ["run", "status", *(c[0] for c in TABLE_COLUMNS)] + (["what it shows"] if notes else [])
+    lines = ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
+    for run in runs:
+        cells = [run.variant.label, run.record.result.status.value,
+                 *(_cell(run.record.metrics, key, fmt) for _, key, fmt in TABLE_COLUMNS)]  # fmt: skip
+        if notes:
+            cells.append(run.variant.note)
+        lines.append("| " + " | ".join(cells) + " |")
+    return "\n".join(lines)
+
+
+def text_table(runs: Sequence[VariantRun]) -> str:
+    """The same table aligned for a terminal."""
+    header = ["run", "status", *(c[0] for c in TABLE_COLUMNS)]
+    rows = [[r.variant.label, r.record.result.status.value,
+             *(_cell(r.record.metrics, key, fmt) for _, key, fmt in TABLE_COLUMNS)] for r in runs]  # fmt: skip
+    widths = [max(len(row[i]) for row in [header, *rows]) for i in range(len(header))]
+    lines = ["  ".join(h.ljust(w) for h, w in zip(header, widths)), "  ".join("-" * w for w in widths)]
+    lines += ["  ".join(c.ljust(w) for c, w in zip(row, widths)) for row in rows]
+    return "\n".join(lines)
+
+
+def write_comparison(runs: Sequence[VariantRun], out: Path, *, title: str) -> list[Path]:
+    """Write ``compare.md``, ``compare.json`` and the figures (PNG and SVG) into ``out``.
+
+    Returns:
+      the figure files written.
+    """
+    from quadsim.figures import comparison_figures
+    from quadsim.runs import write_atomically
+
+    out.mkdir(parents=True, exist_ok=True)
+    figures = comparison_figures([(r.variant.label, r.record.result) for r in runs], out / "figures")
+    document = [f"# {title}", "", markdown_table(runs), ""]
+    document += [f"![{p.stem}](figures/{p.name})" for p in figures if p.suffix == ".png"]
+    write_atomically(out / "compare.md", "\n".join(document) + "\n")
+    payload = [
+        {"label": r.variant.label, "controller": r.variant.controller, "overrides": list(r.variant.overrides),
+         "status": r.record.result.status.value, "reason": r.record.result.reason, "metrics": r.record.metrics,
+         **r.extras}
+        for r in runs
+    ]  # fmt: skip
+    write_atomically(out / "compare.json", json.dumps(payload, indent=2, allow_nan=False) + "\n")
+    return figures

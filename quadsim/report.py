@@ -1,0 +1,255 @@
+"""``quadsim report``: the paper reproduction study, regenerated from runs, as docs/paper-reproduction.md.
+
+Every figure in the document is measured when it is generated; the claims are judged by the
+same bounds that ``tests/test_claims.py`` holds, so the document and CI cannot disagree.
+"""
+
+from __future__ import annotations
+
+import math
+import platform
+from collections.abc import Sequence
+from pathlib import Path
+
+import numpy as np
+
+from quadsim.compare import Variant, VariantRun, markdown_table, run_variants
+from quadsim.figures import comparison_figures
+from quadsim.results import SimResult
+from quadsim.runs import write_atomically
+
+SCENARIO = "paper_table2"
+OBSERVER_GAINS = (10.0, 20.0, 40.0, 80.0)
+
+# The claims of the paper and the bounds that decide them (tests/test_claims.py uses these).
+SETTLING_BOUND = 2.0  # s: "position tracking errors converge within 2 seconds" (0.05 m band)
+PD_RATIO = 10.0  # PD's RMSE at least this many times ESO-DSMC's: "significant errors"
+OBSERVER_SETTLED_MAX = 0.6  # rad/s², largest estimate error away from the jumps: "accurately"
+SMOOTH_POWER_SHARE = 0.05  # moment power above 10 Hz: "smooth and continuous" inputs
+
+MAIN = (
+    Variant("eso-dsmc", "eso-dsmc", note="the paper's controller, paper gains, tanh(S)"),
+    Variant("dsmc", "dsmc", note="the same without the observer"),
+    Variant("pd", "pd", note="PD baseline, attitude ω = 10 rad/s"),
+    Variant("se3", "se3", note="geometric SE(3) tracking (Lee et al. 2010)"),
+)
+
+ABLATIONS = (
+    Variant("observer on (eso-dsmc)", "eso-dsmc", note="paper"),
+    Variant("observer off (dsmc)", "dsmc", note="no disturbance estimate"),
+    Variant("switching sign", "eso-dsmc", ('controllers.eso-dsmc.switching="sign"',), "discontinuous sgn(S)"),
+    Variant("switching tanh(S)", "eso-dsmc", note="the paper's literal tanh, δ = 1"),
+    Variant(
+        "switching tanh(S/0.05)",
+        "eso-dsmc",
+        ("controllers.eso-dsmc.boundary_layer=0.05",),
+        "thin boundary layer (controller default)",
+    ),
+    Variant(
+        "exponential reaching (attitude)",
+        "eso-dsmc",
+        ('controllers.eso-dsmc.attitude_reaching_law="exponential"',),
+        "Ṡ = −2S − 2 tanh(S) instead of dual-power",
+    ),
+    Variant("pd", "pd", note="no observer"),
+    Variant("pd + observer", "pd", ("controllers.pd.observer=true",), "the paper's observer on PD"),
+    Variant(
+        "pd soft (kp 25, kd 10)",
+        "pd",
+        ("controllers.pd.attitude_kp=25", "controllers.pd.attitude_kd=10"),
+        "a softer PD attitude loop",
+    ),
+    Variant(
+        "pd stiff (kp 400, kd 40; position 9, 6)",
+        "pd",
+        (
+            "controllers.pd.attitude_kp=400",
+            "controllers.pd.attitude_kd=40",
+            "controllers.pd.position_kp=9",
+            "controllers.pd.position_kd=6",
+        ),
+        "a 4× stiffer attitude loop, 1.5× position",
+    ),
+    *(
+        Variant(f"observer gain n = {n:g}", "eso-dsmc", (f"controllers.eso-dsmc.observer_gain={n}",), "gain sweep")
+        for n in OBSERVER_GAINS
+    ),
+)
+
+IDEAL = (
+    Variant("eso-dsmc (ideal)", "eso-dsmc", ("plant.model=ideal",), "paper's equations, RK4"),
+    Variant("dsmc (ideal)", "dsmc", ("plant.model=ideal",)),
+    Variant("pd (ideal)", "pd", ("plant.model=ideal",)),
+)
+
+
+def observer_convergence_rate(result: SimResult, step_time: float = 2.0, gain: float = 40.0) -> float | None:
+    """Measured decay rate of the observer error after the disturbance step at ``step_time``, 1/s.
+
+    Fits log|d̂ − d| on the roll channel over (step_time, step_time + 3/n]; the paper's observer
+    predicts a rate of n.
+    """
+    t = result.time
+    window = (t > step_time + result.control_period) & (t <= step_time + 3.0 / gain)
+    error = np.abs(result.d_hat[window, 0] - result.disturbance_angular_acceleration[window, 0])
+    if window.sum() < 4 or not np.isfinite(error).all() or (error <= 0).any():
+        return None
+    slope = np.polyfit(t[window], np.log(error), 1)[0]
+    return float(-slope)
+
+
+def observer_settled_error(result: SimResult) -> float:
+    """Largest |d̂ − d| over t > 2.3 s away from the jump at 6 s (t in (6, 6.3) excluded), rad/s²."""
+    t = result.time
+    settled = (t > 2.3) & ((t < 6.0) | (t > 6.3))
+    return float(np.abs(result.d_hat[settled] - result.disturbance_angular_acceleration[settled]).max())
+
+
+def plant_gap(mujoco: SimResult, ideal: SimResult) -> float:
+    """Largest distance between the two plants' trajectories under the same controller, m."""
+    n = min(len(mujoco.time), len(ideal.time))
+    return float(np.linalg.norm(mujoco.position[:n] - ideal.position[:n], axis=1).max())
+
+
+def _by_label(runs: Sequence[VariantRun]) -> dict[str, VariantRun]:
+    return {r.variant.label: r for r in runs}
+
+
+def _verdict(ok: bool | str) -> str:
+    if isinstance(ok, str):
+        return f"**{ok}**"
+    return "**supported**" if ok else "**not supported**"
+
+
+def write_report(docs: Path) -> Path:
+    """Run everything, write ``docs/paper-reproduction.md`` and ``docs/figures/``, return the document path."""
+    import mujoco
+
+    from quadsim import __version__
+
+    main = _by_label(run_variants(SCENARIO, MAIN))
+    ablations = run_variants(SCENARIO, ABLATIONS)
+    ideal = _by_label(run_variants(SCENARIO, IDEAL))
+    abl = _by_label(ablations)
+    figures = comparison_figures([(label, r.record.result) for label, r in main.items()], docs / "figures")
+
+    eso, dsmc, pd = (main[k].record for k in ("eso-dsmc", "dsmc", "pd"))
+    m = eso.metrics
+    settled = observer_settled_error(eso.result)
+    pd_ratio = (pd.metrics["position_rmse"] or math.inf) / m["position_rmse"]
+    pd_runs = [pd, *(r.record for r in ablations if r.variant.controller == "pd")]
+    pd_diverged = any(not r.result.completed for r in pd_runs)
+    sign_share = abl["switching sign"].record.metrics["moment_power_above_10hz"]
+    rates = {
+        n: observer_convergence_rate(abl[f"observer gain n = {n:g}"].record.result, gain=n) for n in OBSERVER_GAINS
+    }
+    gap = plant_gap(eso.result, ideal["eso-dsmc (ideal)"].record.result)
+    early = float(np.abs(eso.result.d_hat[eso.result.time < 1.0]).max())
+    mm = 1000.0
+
+    claims = [
+        ("Position tracking errors converge within 2 s.",
+         f"error norm inside 0.05 m from t = {m['settling_time']:.2f} s on; RMSE over t ≥ 2 s "
+         f"{m['position_rmse'] * mm:.1f} mm, max {m['position_max_error'] * mm:.1f} mm",
+         m["settling_time"] is not None and m["settling_time"] < SETTLING_BOUND),
+        ("Under the disturbances, PD shows significant errors and instability.",
+         f"PD RMSE {pd.metrics['position_rmse'] * mm:.0f} mm ({pd_ratio:.0f}× ESO-DSMC), never inside 0.05 m; "
+         f"it stays stable with these gains (and with kp = 25, kd = 10: "
+         f"{abl['pd soft (kp 25, kd 10)'].record.result.status.value}, "
+         f"RMSE {abl['pd soft (kp 25, kd 10)'].record.metrics['position_rmse'] * mm:.0f} mm): significant errors "
+         "yes, instability not reproduced",
+         ("supported in part: errors yes, instability no" if pd_ratio >= PD_RATIO and not pd_diverged
+          else pd_ratio >= PD_RATIO)),
+        ("The disturbance observer estimates the disturbances accurately.",
+         f"estimate RMSE {m['disturbance_estimate_rmse']:.2f} rad/s² over t ≥ 2 s, mostly in the 0.1 s after "
+         f"each jump; away from the jumps the error stays below {settled:.2f} rad/s² (of 6–10.4 rad/s²); "
+         f"measured decay rates {', '.join(f'{rates[n]:.0f}' for n in OBSERVER_GAINS)} 1/s for "
+         f"n = {', '.join(f'{n:g}' for n in OBSERVER_GAINS)}",
+         settled < OBSERVER_SETTLED_MAX),
+        ("The control inputs are smooth and continuous (reduced chattering).",
+         f"{m['moment_power_above_10hz']:.1%} of the moments' power above 10 Hz with tanh(S), against "
+         f"{sign_share:.1%} with sgn(S); total variation {sum(m['moment_total_variation']):.0f} N·m against "
+         f"{sum(abl['switching sign'].record.metrics['moment_total_variation']):.0f} N·m",
+         m["moment_power_above_10hz"] < SMOOTH_POWER_SHARE and m["moment_power_above_10hz"] < sign_share),
+        ("Without the observer the same sliding-mode controller is much worse.",
+         f"dsmc RMSE {dsmc.metrics['position_rmse'] * mm:.0f} mm "
+         f"({dsmc.metrics['position_rmse'] / m['position_rmse']:.0f}× ESO-DSMC)",
+         dsmc.metrics["position_rmse"] > 10 * m["position_rmse"]),
+    ]  # fmt: skip
+
+    lines = [
+        "# Reproducing the paper",
+        "",
+        "*Robust Trajectory Tracking Control for Quadcopter Using Disturbance Observer and Dual-Power Sliding Mode "
+        "Control*, reproduced on quadsim. This file is generated by `quadsim report` (rerun it after any change "
+        "to the controllers or the plant); `tests/test_claims.py` fails CI if a change makes a claim below false.",
+        "",
+        f"Setup: `scenarios/paper_table2.toml` (Table 1 vehicle, Table 2 disturbances, start (2, 1, 0), helix "
+        f"x = cos t, y = sin t, z = t + 2, yaw π/3, 12 s), MuJoCo plant at 1 kHz (Euler), control at 1 kHz, the "
+        f"paper's gains. quadsim {__version__}, MuJoCo {mujoco.__version__}, NumPy {np.__version__}, "
+        f"Python {platform.python_version()}.",
+        "",
+        "## The paper's claims",
+        "",
+        "| claim | measured | verdict |",
+        "|---|---|---|",
+        *(f"| {c} | {measured} | {_verdict(ok)} |" for c, measured, ok in claims),
+        "",
+        "## Controllers on the paper scenario",
+        "",
+        markdown_table(list(main.values()), notes=True),
+        "",
+        *(f"![{p.stem}](figures/{p.name})" for p in figures if p.suffix == ".png"),
+        "",
+        f"The observer also \"sees\" up to {early:.1f} rad/s² during the first second, when no disturbance",
+        "is injected: that is the part of the rigid body the paper's model leaves out (Euler-angle",
+        "accelerations are not body angular accelerations once the vehicle tilts by 25° and turns to",
+        "yaw π/3), which it estimates and cancels like any other disturbance.",
+        "",
+        "## The paper's equations against the MuJoCo rigid body",
+        "",
+        "The same controllers on `--plant ideal` (the paper's decoupled model: Euler angles driven directly by",
+        "the moments, RK4) and on MuJoCo (full rigid-body rotation, drag on body rates):",
+        "",
+        "| controller | RMSE MuJoCo [mm] | RMSE ideal [mm] |",
+        "|---|---|---|",
+        *(f"| {name} | {main[name].record.metrics['position_rmse'] * mm:.2f} | "
+          f"{ideal[name + ' (ideal)'].record.metrics['position_rmse'] * mm:.2f} |"
+          for name in ("eso-dsmc", "dsmc", "pd")),
+        "",
+        f"The largest distance between the ESO-DSMC trajectories on the two plants is {gap * mm:.1f} mm. The "
+        "paper's model is a good description of this vehicle at these tilts; the observer absorbs the rest.",
+        "",
+        "## Ablations",
+        "",
+        "Each row changes one thing, by configuration (no controller is copied). Chattering is the moments'",
+        "total variation and the share of their power above 10 Hz.",
+        "",
+        markdown_table(ablations, notes=True),
+        "",
+        "Observer gain sweep: the measured decay rate of the estimate error after the step at t = 2 s",
+        "(fit of log|d̂ − d| on the roll channel over 3/n seconds) against the design n:",
+        "",
+        "| n [1/s] | measured rate [1/s] | RMSE [mm] |",
+        "|---|---|---|",
+        *(f"| {n:g} | {rates[n]:.1f} | {abl[f'observer gain n = {n:g}'].record.metrics['position_rmse'] * mm:.2f} |"
+          for n in OBSERVER_GAINS),
+        "",
+        "## Errata followed",
+        "",
+        "The paper's summary has typos; quadsim implements the corrected forms listed in",
+        "[paper-errata.md](paper-errata.md): the observer in rate form (d̂ = μ + n·Θ̇), desired *yaw* π/3 (printed",
+        "φ_d), the corrected y-component of the thrust vector, u as accelerations (moment I·u, thrust m·u1), and",
+        "Table 2's columns read as pitch, yaw, roll.",
+        "",
+        "## Choices where the paper is silent",
+        "",
+        "Observer gain n = 40 1/s; desired-angle command filter ω = 50 rad/s, ζ = 1 (exact discretization); the",
+        "paper scenario keeps the literal tanh(S) (δ = 1) in both loops; PD gains kp = 4, kd = 4 (position) and",
+        "kp = 100, kd = 20 (attitude); SE(3) gains kx = 16m, kv = 8m, kR = 400J, kΩ = 40J. Reasons and the",
+        "effect of each choice: [controllers.md](controllers.md).",
+        "",
+    ]  # fmt: skip
+    path = docs / "paper-reproduction.md"
+    write_atomically(path, "\n".join(lines))
+    return path
