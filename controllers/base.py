@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import dataclasses
+import functools
 import math
 from collections.abc import Mapping
 from typing import Any, NamedTuple, Protocol, TypeVar, get_args, get_origin, get_type_hints
@@ -86,13 +87,18 @@ def gains_from_mapping(cls: type[G], values: Mapping[str, Any], *, base: G | Non
         ``field`` names the gain.
     """
     fields = {f.name: f for f in dataclasses.fields(cls)}  # type: ignore[arg-type]
-    hints = get_type_hints(cls)
+    hints = _type_hints(cls)
     changes: dict[str, Any] = {}
     for key, raw in values.items():
         if key not in fields:
             raise ConfigError(f"unknown gain; valid gains are {', '.join(fields)}", field=key)
         changes[key] = _coerce(fields[key], hints[key], raw)
     return dataclasses.replace(base if base is not None else cls(), **changes)  # type: ignore[type-var]
+
+
+@functools.cache
+def _type_hints(cls: type) -> dict[str, Any]:
+    return get_type_hints(cls)
 
 
 def _coerce(field: dataclasses.Field, kind: Any, raw: Any) -> Any:

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import functools
 import math
 
 import numpy as np
@@ -21,6 +22,24 @@ def _expm(a: np.ndarray) -> np.ndarray:
     return result
 
 
+@functools.lru_cache(maxsize=256)
+def filter_coefficients(frequency: float, damping: float, dt: float) -> tuple[float, ...]:
+    """Zero-order-hold transition of ``ẍ = ω²(c − x) − 2ζω ẋ`` over one period.
+
+    Args:
+      frequency: ω, rad/s.
+      damping: ζ.
+      dt: period, s.
+
+    Returns:
+      (a11, a12, b1, a21, a22, b2) with x' = a11·x + a12·v + b1·c and v' = a21·x + a22·v + b2·c.
+    """
+    w2, c = frequency * frequency, 2.0 * damping * frequency
+    # Augmented system [x, v, c] with dc/dt = 0 gives the zero-order-hold map in one exponential.
+    phi = _expm(np.array([[0.0, 1.0, 0.0], [-w2, -c, w2], [0.0, 0.0, 0.0]]) * dt)
+    return (*phi[0].tolist(), *phi[1].tolist())
+
+
 class CommandFilter:
     """Second-order low-pass ``ẍ = ω²(c − x) − 2ζω ẋ``, discretized exactly for a held command.
 
@@ -38,10 +57,7 @@ class CommandFilter:
 
     def __init__(self, frequency: float, damping: float, dt: float):
         self.frequency, self.damping, self.dt = frequency, damping, dt
-        w2, c = frequency * frequency, 2.0 * damping * frequency
-        # Augmented system [x, v, c] with dc/dt = 0 gives the zero-order-hold map in one exponential.
-        phi = _expm(np.array([[0.0, 1.0, 0.0], [-w2, -c, w2], [0.0, 0.0, 0.0]]) * dt)
-        (self._a11, self._a12, self._b1), (self._a21, self._a22, self._b2) = phi[0].tolist(), phi[1].tolist()
+        self._a11, self._a12, self._b1, self._a21, self._a22, self._b2 = filter_coefficients(frequency, damping, dt)
         self.reset()
 
     def reset(self) -> None:

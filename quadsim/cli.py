@@ -46,6 +46,19 @@ def build_parser() -> argparse.ArgumentParser:
     report = sub.add_parser("report", help="regenerate docs/paper-reproduction.md and its figures")
     report.add_argument("--out", type=Path, default=Path("docs"), help="documentation folder (default: docs/)")
 
+    sweep = sub.add_parser("sweep", help="run a Monte-Carlo or grid campaign of one scenario")
+    sweep.add_argument("scenario", help="scenario file or bundled name")
+    sweep.add_argument("--controller", "-c", required=True, metavar="NAME")
+    sweep.add_argument("--samples", "-n", type=int, default=100, help="number of samples (ignored with --grid)")
+    sweep.add_argument("--vary", action="append", default=[], metavar="KEY=DIST",
+                       help="uniform(a, b), normal(mu, sigma), choice(a, ...); --grid: linspace(a, b, n)")  # fmt: skip
+    sweep.add_argument("--grid", action="store_true", help="the product of the --vary linspaces")
+    sweep.add_argument("--seed", type=int, default=0, help="seed of the draws (default 0)")
+    sweep.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE")
+    sweep.add_argument("--out", type=Path, help="campaign folder (default: recordings/<scenario>__sweep)")
+    sweep.add_argument("--scheduler", metavar="tcp://HOST:PORT", help="run on this Dask distributed cluster")
+    sweep.add_argument("--chunk-size", type=int, default=500, help="samples per batched chunk (default 500)")
+
     video = sub.add_parser("video", help="render a finished run's run.mp4 again")
     video.add_argument("run_dir", type=Path, help="a run folder, e.g. recordings/paper-table2__eso-dsmc")
     _video_flags(video)
@@ -81,6 +94,8 @@ def main(argv: Sequence[str] | None = None) -> int:
             return _compare(args)
         if args.command == "report":
             return _report(args)
+        if args.command == "sweep":
+            return _sweep(args)
         return _list()
     except (RenderError, RecordingError) as exc:  # the machine, not the input; the message says what to do
         print(f"quadsim: error: {exc}", file=sys.stderr)
@@ -162,6 +177,29 @@ def _compare(args: argparse.Namespace) -> int:
     print(text_table(runs))
     print(f"table and figures in {out}/ (compare.md, compare.json, figures/)")
     return EXIT_OK if all(r.record.result.completed for r in runs) else EXIT_FAILED
+
+
+def _sweep(args: argparse.Namespace) -> int:
+    from quadsim.errors import ConfigError
+    from quadsim.scenario import load_scenario
+    from quadsim.sweep import make_campaign, run_campaign
+
+    if args.chunk_size < 1:
+        raise ConfigError("--chunk-size must be at least 1", source="quadsim sweep")
+    campaign = make_campaign(args.scenario, args.controller, args.vary, args.samples, args.grid, args.seed,
+                             args.overrides, args.chunk_size)  # fmt: skip
+    name = load_scenario(campaign.scenario, list(args.overrides)).name
+    out = args.out or Path("recordings") / f"{name}__sweep"
+    summary = run_campaign(campaign, out, scheduler=args.scheduler)
+    print(f"{name}: {summary['samples']} samples of {args.controller}, {summary['failed']} failed "
+          f"(failure rate {summary['failure_rate']:.1%})")  # fmt: skip
+    for metric, stats in summary["metrics"].items():
+        print(f"  {metric:28s} mean {stats['mean']:.4g}  p50 {stats['p50']:.4g}  p95 {stats['p95']:.4g}  "
+              f"worst {stats['worst']:.4g}")  # fmt: skip
+    if "worst" in summary:
+        print(f"worst sample {summary['worst']['sample']}: {summary['worst']['reproduce']}")
+    print(f"results in {out}/ (results.csv, summary.json, figures/)")
+    return EXIT_OK
 
 
 def _report(args: argparse.Namespace) -> int:

@@ -14,6 +14,7 @@ anything is evaluated.
 from __future__ import annotations
 
 import ast
+import functools
 import math
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -104,6 +105,20 @@ class Expression:
         return self.evaluate(t)[0]
 
 
+@functools.lru_cache(maxsize=4096)
+def _parse_text(text: str) -> Expression:
+    # Expressions are immutable, so equal texts can share one parse (campaigns load thousands).
+    if len(text) > MAX_LENGTH:
+        raise ExpressionError(f"expression is {len(text)} characters long; at most {MAX_LENGTH} are allowed")
+    try:
+        tree = ast.parse(text.strip() or "0", mode="eval")
+    except (SyntaxError, ValueError, RecursionError, MemoryError) as exc:
+        msg = getattr(exc, "msg", None) or type(exc).__name__
+        raise ExpressionError(f"{_short(text)} is not a valid expression ({msg})") from None
+    node, constant = _Builder(text).build(tree.body, depth=0)
+    return Expression(text=text, constant=constant, _node=node)
+
+
 def parse_expression(text: str | float | int) -> Expression:
     """Parse and validate an expression of t.
 
@@ -120,16 +135,7 @@ def parse_expression(text: str | float | int) -> Expression:
         raise ExpressionError(f"expected an expression of t as a string or number, got {type(text).__name__}")
     if not isinstance(text, str):
         text = repr(float(text))
-    if len(text) > MAX_LENGTH:
-        raise ExpressionError(f"expression is {len(text)} characters long; at most {MAX_LENGTH} are allowed")
-    try:
-        tree = ast.parse(text.strip() or "0", mode="eval")
-    except (SyntaxError, ValueError, RecursionError, MemoryError) as exc:
-        msg = getattr(exc, "msg", None) or type(exc).__name__
-        raise ExpressionError(f"{_short(text)} is not a valid expression ({msg})") from None
-    builder = _Builder(text)
-    node, constant = builder.build(tree.body, depth=0)
-    return Expression(text=text, constant=constant, _node=node)
+    return _parse_text(text)
 
 
 class _Builder:

@@ -431,14 +431,25 @@ def _check_finite_over_run(reference, disturbances, duration, timestep, control_
                 _check_expression(expr, f"disturbance.{i}.{name}", first, last + 1, timestep)
 
 
+_CHECKED: dict[tuple, str | None] = {}  # (text, grid) → error message; campaigns load many alike
+
+
 def _check_expression(expr, where: str, first: int, stop: int, step: float) -> None:
     if expr.constant is not None:
         return
-    for start in range(first, stop, 200_000):  # chunks bound the memory of long runs
-        try:
-            expr.evaluate(np.arange(start, min(stop, start + 200_000)) * step)
-        except ConfigError as exc:
-            raise ConfigError(exc.message, field=where) from None
+    key = (expr.text, first, stop, step)
+    if key not in _CHECKED:
+        if len(_CHECKED) > 4096:
+            _CHECKED.clear()
+        _CHECKED[key] = None
+        for start in range(first, stop, 200_000):  # chunks bound the memory of long runs
+            try:
+                expr.evaluate(np.arange(start, min(stop, start + 200_000)) * step)
+            except ConfigError as exc:
+                _CHECKED[key] = exc.message
+                break
+    if _CHECKED[key] is not None:
+        raise ConfigError(_CHECKED[key], field=where)
 
 
 def _controllers(value: Any) -> tuple[ControllerChoice, ...]:

@@ -1,0 +1,468 @@
+"""Campaigns: many disturbed runs of one scenario, sampled or on a grid, on this machine or a Dask cluster.
+
+A campaign is a scenario, a controller, and ``--vary KEY=DIST`` rules. Each sample is a set of
+``--set`` assignments, so ``quadsim run SCENARIO -c CONTROLLER --set KEY=VALUE ...`` with a row's
+values reproduces it exactly. Samples run in chunks through the batched simulator
+(:mod:`quadsim.batch`); finished chunks are appended to ``results.csv`` at once, so a killed
+campaign loses only the chunks in flight, and the same command on the same ``--out`` resumes.
+"""
+
+from __future__ import annotations
+
+import ast
+import csv
+import itertools
+import json
+import math
+import os
+import sys
+from collections.abc import Callable, Sequence
+from dataclasses import asdict, dataclass
+from pathlib import Path
+
+import numpy as np
+
+from quadsim.errors import ConfigError
+
+DISTRIBUTIONS = {"uniform": 2, "normal": 2, "choice": None, "linspace": 3}
+RESULT_METRICS = ("position_rmse", "position_max_error", "settling_time", "yaw_rmse", "max_tilt",
+                  "disturbance_estimate_rmse", "thrust_total_variation")  # fmt: skip
+
+
+@dataclass(frozen=True)
+class Vary:
+    """One ``--vary`` rule.
+
+    Attributes:
+      key: dotted scenario path, as ``--set`` takes it.
+      kind: ``uniform``, ``normal``, ``choice`` or ``linspace``.
+      args: the distribution's numbers.
+    """
+
+    key: str
+    kind: str
+    args: tuple[float, ...]
+
+    def draw(self, rng: np.random.Generator, n: int) -> list[float]:
+        """n values, from ``rng`` (not used by ``linspace``)."""
+        if self.kind == "uniform":
+            return rng.uniform(self.args[0], self.args[1], n).tolist()
+        if self.kind == "normal":
+            return rng.normal(self.args[0], self.args[1], n).tolist()
+        if self.kind == "choice":
+            return [self.args[i] for i in rng.integers(0, len(self.args), n)]
+        return np.linspace(self.args[0], self.args[1], int(self.args[2])).tolist()
+
+
+def parse_vary(text: str) -> Vary:
+    """Parse ``KEY=DIST``, with DIST one of uniform(a, b), normal(mu, sigma), choice(a, ...), linspace(a, b, n).
+
+    Raises:
+      ConfigError: the rule is malformed; the message shows the accepted forms.
+    """
+    where = f"--vary {text}"
+    forms = "uniform(a, b), normal(mu, sigma), choice(a, b, ...) or, with --grid, linspace(a, b, n)"
+    key, sep, dist = text.partition("=")
+    if not sep or not key.strip():
+        raise ConfigError(f"expected KEY=DIST with DIST one of {forms}", source=where)
+    try:
+        node = ast.parse(dist.strip(), mode="eval").body
+    except SyntaxError:
+        raise ConfigError(f"{dist.strip()!r} is not a distribution; use {forms}", source=where) from None
+    if not (isinstance(node, ast.Call) and isinstance(node.func, ast.Name) and node.func.id in DISTRIBUTIONS
+            and not node.keywords):  # fmt: skip
+        raise ConfigError(f"{dist.strip()!r} is not a distribution; use {forms}", source=where)
+    args = []
+    for arg in node.args:
+        value = arg.operand.value if isinstance(arg, ast.UnaryOp) and isinstance(arg.op, ast.USub) else None
+        value = -value if value is not None else getattr(arg, "value", None)
+        if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
+            raise ConfigError(f"the arguments of {node.func.id}() must be finite numbers", source=where)
+        args.append(float(value))
+    kind = node.func.id
+    wanted = DISTRIBUTIONS[kind]
+    if (wanted is not None and len(args) != wanted) or (kind == "choice" and not args):
+        raise ConfigError(f"{kind}() takes {wanted or 'at least 1'} arguments, got {len(args)}", source=where)
+    if kind == "uniform" and not args[0] < args[1]:
+        raise ConfigError("uniform(a, b) needs a < b", source=where)
+    if kind == "normal" and not args[1] > 0:
+        raise ConfigError("normal(mu, sigma) needs sigma > 0", source=where)
+    if kind == "linspace" and (args[2] < 1 or args[2] != int(args[2]) or args[2] > 100_000):
+        raise ConfigError("linspace(a, b, n) needs a whole n from 1 to 100000", source=where)
+    return Vary(key.strip(), kind, tuple(args))
+
+
+@dataclass(frozen=True)
+class Campaign:
+    """What to run; stored as ``campaign.json`` so that a resumed campaign is the same campaign.
+
+    Attributes:
+      scenario: scenario file.
+      controller: registry name.
+      vary: the rules, as written.
+      samples: number of samples (for a grid, the product of the linspace sizes).
+      grid: whether the rules form a grid.
+      seed: seed of the draws.
+      overrides: ``--set`` assignments applied to every sample before its own.
+      chunk_size: samples per batched chunk.
+    """
+
+    scenario: str
+    controller: str
+    vary: tuple[str, ...]
+    samples: int
+    grid: bool
+    seed: int
+    overrides: tuple[str, ...] = ()
+    chunk_size: int = 500
+
+    def rules(self) -> list[Vary]:
+        """The parsed rules."""
+        return [parse_vary(v) for v in self.vary]
+
+    def vary_keys(self) -> list[str]:
+        """The varied scenario paths, in order."""
+        return [r.key for r in self.rules()]
+
+    def values(self) -> list[list[float]]:
+        """Every sample's values, one list per sample in the order of the rules."""
+        rules = self.rules()
+        if self.grid:
+            return [list(v) for v in itertools.product(*(r.draw(None, 0) for r in rules))]  # type: ignore[arg-type]
+        rng = np.random.default_rng(self.seed)
+        columns = [r.draw(rng, self.samples) for r in rules]
+        return [list(row) for row in zip(*columns)]
+
+    def assignments(self, values: Sequence[float]) -> list[str]:
+        """A sample's ``--set`` assignments (``repr`` round-trips the floats exactly)."""
+        return [*self.overrides, *(f"{r.key}={v!r}" for r, v in zip(self.rules(), values))]
+
+
+def make_campaign(scenario: str, controller: str, vary: Sequence[str], samples: int, grid: bool, seed: int,
+                  overrides: Sequence[str] = (), chunk_size: int = 500) -> Campaign:  # fmt: skip
+    """Validate the rules and build the campaign.
+
+    Raises:
+      ConfigError: a malformed rule, a grid rule that is not linspace (or the reverse), an unknown key,
+        or a value the scenario rejects (checked on the first sample).
+    """
+    from quadsim.scenario import load_scenario, resolve_scenario_path
+
+    if not vary:
+        raise ConfigError("give at least one --vary KEY=DIST", source="quadsim sweep")
+    rules = [parse_vary(v) for v in vary]
+    for rule, text in zip(rules, vary):
+        if grid != (rule.kind == "linspace"):
+            need = "linspace(a, b, n)" if grid else "uniform, normal or choice (linspace needs --grid)"
+            raise ConfigError(f"use {need}", source=f"--vary {text}")
+    if grid:
+        samples = int(np.prod([int(r.args[2]) for r in rules]))
+    elif samples < 1:
+        raise ConfigError("--samples must be at least 1", source="quadsim sweep")
+    path = str(resolve_scenario_path(scenario))
+    campaign = Campaign(path, controller, tuple(vary), samples, grid, seed, tuple(overrides), chunk_size)
+    first = load_scenario(path, campaign.assignments(campaign.values()[0]))
+    first.controller(controller)
+    return campaign
+
+
+def run_chunk(campaign: Campaign, ids: Sequence[int]) -> list[dict]:
+    """Run some samples of a campaign and return their result rows (in a worker)."""
+    from controllers.batch import BATCH_CONTROLLERS
+    from quadsim.batch import BatchSample, simulate_batch
+    from quadsim.runs import run_scenario
+    from quadsim.scenario import load_scenario, scenario_from_mapping
+
+    values = campaign.values()
+    rows, valid, samples = [], [], []
+    base = load_scenario(campaign.scenario)  # parse the file once; each sample only re-validates
+    for i in ids:
+        try:
+            scenario = scenario_from_mapping(base.raw, source=campaign.scenario, text=base.text,
+                                             overrides=campaign.assignments(values[i]), path=base.source)  # fmt: skip
+            samples.append(BatchSample(scenario, scenario.controller(campaign.controller).gains))
+            valid.append(i)
+        except ConfigError as exc:
+            rows.append(_row(campaign, i, values[i], "invalid", str(exc), 0.0, {}))
+    if samples and campaign.controller in BATCH_CONTROLLERS:
+        outcome = simulate_batch(samples, campaign.controller)
+        for k, i in enumerate(valid):
+            rows.append(_row(campaign, i, values[i], outcome.status[k], outcome.reason[k], outcome.end_time[k],
+                             outcome.metrics[k]))  # fmt: skip
+    else:  # no batched implementation: one run after another
+        for sample, i in zip(samples, valid):
+            o = run_scenario(sample.scenario, campaign.controller)
+            rows.append(_row(campaign, i, values[i], o.result.status.value, o.result.reason, o.result.end_time,
+                             o.metrics.as_dict()))  # fmt: skip
+    return sorted(rows, key=lambda r: r["sample"])
+
+
+def _row(campaign: Campaign, i: int, values, status: str, reason, end_time: float, metrics: dict) -> dict:
+    row: dict = {"sample": i}
+    for rule, value in zip(campaign.rules(), values):
+        row[rule.key] = repr(value)
+    row.update(status=status, reason=reason or "", end_time=end_time)
+    for name in RESULT_METRICS:
+        row[name] = metrics.get(name)
+    for axis, value in zip("xyz", metrics.get("moment_total_variation") or [None] * 3):
+        row[f"moment_total_variation_{axis}"] = value
+    return row
+
+
+def columns(campaign: Campaign) -> list[str]:
+    """The header of ``results.csv``."""
+    return ["sample", *campaign.vary_keys(), "status", "reason", "end_time", *RESULT_METRICS,
+            *(f"moment_total_variation_{a}" for a in "xyz")]  # fmt: skip
+
+
+# --------------------------------------------------------------------------------------
+# Output folder: campaign.json, results.csv (appended), summary.json, figures
+
+
+class ResultsFile:
+    """``results.csv`` in a campaign folder: appended chunk by chunk, read back to resume."""
+
+    def __init__(self, out: Path, campaign: Campaign):
+        self.out, self.campaign = out, campaign
+        self.path = out / "results.csv"
+        out.mkdir(parents=True, exist_ok=True)
+        spec = out / "campaign.json"
+        stored = json.loads(spec.read_text()) if spec.is_file() else None
+        if stored is not None and stored != _jsonable(campaign):
+            raise ConfigError(
+                "this folder holds a different campaign; give another --out or delete it", source=str(out)
+            )
+        spec.write_text(json.dumps(_jsonable(campaign), indent=2) + "\n")
+
+    def done(self) -> set[int]:
+        """Sample ids already written (a row cut short by a kill is ignored and rerun)."""
+        if not self.path.is_file():
+            return set()
+        with self.path.open(newline="") as f:
+            reader = csv.DictReader(f)
+            ids = set()
+            for row in reader:
+                if row.get(columns(self.campaign)[-1]) is not None and row["status"]:
+                    ids.add(int(row["sample"]))
+            return ids
+
+    def append(self, rows: Sequence[dict]) -> None:
+        """Append rows and flush them to disk."""
+        header = columns(self.campaign)
+        fresh = not self.path.is_file() or self.path.stat().st_size == 0
+        if not fresh:
+            self._drop_partial_line()
+        with self.path.open("a", newline="") as f:
+            writer = csv.DictWriter(f, fieldnames=header)
+            if fresh:
+                writer.writeheader()
+            for row in rows:
+                writer.writerow({k: ("" if v is None else v) for k, v in row.items()})
+            f.flush()
+            os.fsync(f.fileno())
+
+    def _drop_partial_line(self) -> None:
+        with self.path.open("rb+") as f:
+            data = f.read()
+            if data and not data.endswith(b"\n"):
+                f.truncate(data.rfind(b"\n") + 1)
+
+    def rows(self) -> list[dict]:
+        """Every row, one per sample (the last one if a sample appears twice), sorted by id."""
+        with self.path.open(newline="") as f:
+            by_id = {int(r["sample"]): r for r in csv.DictReader(f)}
+        return [by_id[i] for i in sorted(by_id)]
+
+
+def _jsonable(campaign: Campaign) -> dict:
+    data = asdict(campaign)
+    for key in ("vary", "overrides"):
+        data[key] = list(data[key])
+    return data
+
+
+def summarize(campaign: Campaign, rows: Sequence[dict]) -> dict:
+    """Per metric: mean, std, p50, p95, worst over completed samples; failure rate; the worst sample."""
+    completed = [r for r in rows if r["status"] == "completed"]
+    failed = [r for r in rows if r["status"] != "completed"]
+    summary: dict = {"samples": len(rows), "completed": len(completed), "failed": len(failed),
+                     "failure_rate": len(failed) / len(rows) if rows else None, "metrics": {}}  # fmt: skip
+    for name in RESULT_METRICS:
+        values = np.array([float(r[name]) for r in completed if r[name] not in ("", None)])
+        if len(values):
+            summary["metrics"][name] = {
+                "mean": float(values.mean()), "std": float(values.std()), "p50": float(np.percentile(values, 50)),
+                "p95": float(np.percentile(values, 95)), "worst": float(values.max()), "count": len(values),
+            }  # fmt: skip
+    if failed:
+        worst = min(failed, key=lambda r: float(r["end_time"] or 0.0))
+    elif completed:
+        worst = max(completed, key=lambda r: float(r["position_rmse"] or math.inf))
+    else:
+        worst = None
+    if worst is not None:
+        summary["worst"] = {"sample": int(worst["sample"]), "status": worst["status"], "reason": worst["reason"],
+                            "values": {k: float(worst[k]) for k in campaign.vary_keys()},
+                            "position_rmse": float(worst["position_rmse"]) if worst["position_rmse"] else None,
+                            "reproduce": _reproduce(campaign, worst)}  # fmt: skip
+    return summary
+
+
+def _reproduce(campaign: Campaign, row: dict) -> str:
+    sets = " ".join(f"--set {a}" for a in campaign.assignments([float(row[k]) for k in campaign.vary_keys()]))
+    return f"quadsim run {campaign.scenario} -c {campaign.controller} {sets}"
+
+
+def write_figures(campaign: Campaign, rows: Sequence[dict], folder: Path) -> list[Path]:
+    """Histograms of the metrics and, for a 2-D grid, a heatmap of position RMSE (PNG and SVG)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    folder.mkdir(parents=True, exist_ok=True)
+    paths: list[Path] = []
+    completed = [r for r in rows if r["status"] == "completed"]
+    names = [n for n in ("position_rmse", "position_max_error", "settling_time", "max_tilt")
+             if any(r[n] not in ("", None) for r in completed)]  # fmt: skip
+    if names:
+        fig, axes = plt.subplots(1, len(names), figsize=(3.6 * len(names), 3.2), squeeze=False)
+        for ax, name in zip(axes[0], names):
+            values = [float(r[name]) for r in completed if r[name] not in ("", None)]
+            ax.hist(values, bins=min(40, max(5, len(values) // 10)))
+            ax.set_title(name)
+        fig.suptitle(f"{len(completed)} of {len(rows)} samples completed")
+        paths += _save(fig, folder, "distributions")
+    keys = campaign.vary_keys()
+    if campaign.grid and len(keys) == 2:
+        xs = sorted({float(r[keys[0]]) for r in rows})
+        ys = sorted({float(r[keys[1]]) for r in rows})
+        grid = np.full((len(ys), len(xs)), np.nan)
+        for r in completed:
+            if r["position_rmse"] not in ("", None):
+                grid[ys.index(float(r[keys[1]])), xs.index(float(r[keys[0]]))] = float(r["position_rmse"])
+        fig, ax = plt.subplots(figsize=(6, 4.8))
+        mesh = ax.pcolormesh(xs, ys, grid, shading="nearest")
+        fig.colorbar(mesh, label="position RMSE [m] (blank: failed)")
+        ax.set_xlabel(keys[0])
+        ax.set_ylabel(keys[1])
+        paths += _save(fig, folder, "heatmap")
+    return paths
+
+
+def _save(fig, folder: Path, name: str) -> list[Path]:
+    import matplotlib.pyplot as plt
+
+    out = [folder / f"{name}.png", folder / f"{name}.svg"]
+    for p in out:
+        fig.savefig(p, dpi=120, bbox_inches="tight")
+    plt.close(fig)
+    return out
+
+
+# --------------------------------------------------------------------------------------
+# Execution
+
+
+def chunks(ids: Sequence[int], size: int) -> list[list[int]]:
+    """Consecutive chunks of at most ``size`` ids."""
+    return [list(ids[i : i + size]) for i in range(0, len(ids), size)]
+
+
+def run_local(campaign: Campaign, todo: list[list[int]], sink: Callable[[list[dict]], None],
+              workers: int | None = None, report: Callable[[str], None] = print) -> None:  # fmt: skip
+    """Run chunks in local worker processes, handing each finished chunk to ``sink``.
+
+    A worker that dies is reported through ``report`` and its chunk retried (twice at most).
+    """
+    import multiprocessing
+    from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
+    from concurrent.futures.process import BrokenProcessPool
+
+    workers = max(1, min(workers or os.cpu_count() or 1, len(todo)))
+    method = "fork" if "fork" in multiprocessing.get_all_start_methods() else "spawn"
+    attempts = {tuple(c): 0 for c in todo}
+    pending_chunks = list(todo)
+    while pending_chunks:
+        with ProcessPoolExecutor(workers, mp_context=multiprocessing.get_context(method)) as pool:
+            futures = {pool.submit(run_chunk, campaign, c): c for c in pending_chunks}
+            pending_chunks = []
+            broken = False
+            while futures:
+                done, _ = wait(futures, return_when=FIRST_COMPLETED)
+                for future in done:
+                    chunk = futures.pop(future)
+                    try:
+                        sink(future.result())
+                    except BrokenProcessPool:
+                        broken = True
+                        attempts[tuple(chunk)] += 1
+                        if attempts[tuple(chunk)] > 2:
+                            raise RuntimeError(f"samples {chunk[0]}–{chunk[-1]}: a worker died three times") from None
+                        report(f"a worker died running samples {chunk[0]}–{chunk[-1]}; retrying them")
+                        pending_chunks.append(chunk)
+                if broken:
+                    pending_chunks += list(futures.values())
+                    futures = {}
+
+
+def run_dask(campaign: Campaign, todo: list[list[int]], sink: Callable[[list[dict]], None], scheduler: str,
+             report: Callable[[str], None] = print) -> None:  # fmt: skip
+    """Run chunks on a Dask distributed cluster; tasks on a lost worker are retried by the scheduler."""
+    try:
+        from distributed import Client, as_completed
+    except ImportError:
+        raise ConfigError('--scheduler needs Dask: pip install "quadsim[cluster]"', source="quadsim sweep") from None
+    try:
+        client = Client(scheduler, timeout=10)
+    except OSError as exc:
+        raise ConfigError(f"no Dask scheduler answers at {scheduler} ({exc})", source="--scheduler") from None
+    with client:
+        futures = [client.submit(run_chunk, campaign, c, retries=2, pure=False) for c in todo]
+        for future in as_completed(futures):
+            if future.status == "error":
+                report(f"a chunk failed on the cluster after retries: {future.exception()}")
+                continue
+            sink(future.result())
+
+
+def run_campaign(campaign: Campaign, out: Path, *, scheduler: str | None = None, workers: int | None = None,
+                 progress: bool = True) -> dict:  # fmt: skip
+    """Run (or resume) a campaign into ``out`` and write its summary and figures.
+
+    Returns:
+      the summary (also written to ``summary.json``).
+    """
+    from tqdm import tqdm
+
+    from quadsim.runs import write_atomically
+
+    results = ResultsFile(out, campaign)
+    done = results.done()
+    todo_ids = [i for i in range(campaign.samples) if i not in done]
+    size = campaign.chunk_size
+    n_workers = workers or os.cpu_count() or 1
+    if scheduler is None and todo_ids:
+        size = max(1, min(size, math.ceil(len(todo_ids) / n_workers)))
+    todo = chunks(todo_ids, size)
+
+    def note(message: str) -> None:
+        tqdm.write(f"quadsim: {message}", file=sys.stderr)
+
+    with tqdm(total=campaign.samples, initial=len(done), unit="run", desc="sweep", file=sys.stderr,
+              disable=not progress, smoothing=0.3) as bar:  # fmt: skip
+
+        def sink(rows: list[dict]) -> None:
+            results.append(rows)
+            bar.update(len(rows))
+
+        if todo:
+            if scheduler:
+                run_dask(campaign, todo, sink, scheduler, note)
+            else:
+                run_local(campaign, todo, sink, n_workers, note)
+    rows = results.rows()
+    summary = summarize(campaign, rows)
+    write_atomically(out / "summary.json", json.dumps(summary, indent=2) + "\n")
+    write_figures(campaign, rows, out / "figures")
+    return summary
