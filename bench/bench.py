@@ -9,6 +9,7 @@ from __future__ import annotations
 import argparse
 import json
 import platform
+import sys
 import time
 from collections.abc import Callable
 from pathlib import Path
@@ -23,6 +24,7 @@ from quadsim.scenario import load_scenario
 from quadsim.simulate import simulate
 
 HERE = Path(__file__).parent
+sys.path.insert(0, str(HERE))  # bench/rotorpy_helix.py
 REPEATS = 7
 
 
@@ -121,11 +123,63 @@ def bench_video() -> dict:
     return out
 
 
+def bench_batch() -> dict:
+    """Drone-steps per second of the batched path (paper scenario, eso-dsmc) for N = 1 … 1000."""
+    from quadsim.batch import BatchSample, simulate_batch
+
+    scenario = load_scenario("paper_table2", ["duration=1"])
+    gains = scenario.controller("eso-dsmc").gains
+    out = {}
+    for n in (1, 10, 100, 1000):
+        samples = [BatchSample(scenario, gains)] * n
+        seconds = best_of(lambda s=samples: simulate_batch(s, "eso-dsmc"), repeats=3)
+        out[f"N={n}"] = {
+            "drone_steps_per_s": round(n * 1000 / seconds),
+            "us_per_drone_step": round(seconds / n * 1e3, 3),
+        }
+    return out
+
+
+def bench_campaign() -> dict:
+    """Wall time of the 1000-sample, 12-s paper campaign with eso-dsmc (the README's sweep command)."""
+    import subprocess
+    import sys
+    import tempfile
+
+    with tempfile.TemporaryDirectory() as tmp:
+        command = [sys.executable, "-m", "quadsim", "sweep", "paper_table2", "--controller", "eso-dsmc", "--samples",
+                   "1000", "--vary", "disturbance.0.roll=uniform(-12, 12)", "--out", f"{tmp}/c"]  # fmt: skip
+        start = time.perf_counter()
+        subprocess.run(command, check=True, capture_output=True)
+        wall = time.perf_counter() - start
+        summary = json.loads(Path(f"{tmp}/c/summary.json").read_text())
+    return {"samples": 1000, "simulated_s_each": 12.0, "wall_s": round(wall, 2), "target_s": 10.0,
+            "drone_steps_per_s": round(1000 * 12000 / wall), "failure_rate": summary["failure_rate"]}  # fmt: skip
+
+
+def bench_rotorpy() -> dict:
+    """RotorPy 3 on the same helix at 1 kHz, against quadsim's single run measured in the same call."""
+    try:
+        import rotorpy
+    except ImportError:
+        return {"skipped": "RotorPy is not installed: pip install 'quadsim[bench]'"}
+    from rotorpy_helix import main as rotorpy_helix
+
+    rotorpy = min((rotorpy_helix(2.0) for _ in range(2)), key=lambda r: r["us_per_step"])
+    ours = bench_single_run()
+    return {"rotorpy_us_per_step": round(rotorpy["us_per_step"], 1),
+            "quadsim_us_per_step": ours["us_per_step_closed_loop"],
+            "speedup": round(rotorpy["us_per_step"] / ours["us_per_step_closed_loop"], 1), "target_speedup": 250}  # fmt: skip
+
+
 BENCHMARKS: dict[str, Callable[[], dict]] = {
     "single_run": bench_single_run,
     "integrators": lambda: {name: bench_single_run(name) for name in ("Euler", "implicitfast", "RK4")},
     "recording": bench_recording,
     "video": bench_video,
+    "batch": bench_batch,
+    "campaign": bench_campaign,
+    "rotorpy": bench_rotorpy,
 }
 
 

@@ -1,0 +1,132 @@
+"""Campaigns: files and summary, exact reproduction of a sample, resume, Dask, bad input."""
+
+from __future__ import annotations
+
+import csv
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+
+import numpy as np
+import pytest
+
+from quadsim.cli import main
+from quadsim.errors import ConfigError
+from quadsim.runs import run_scenario
+from quadsim.scenario import load_scenario
+from quadsim.sweep import ResultsFile, make_campaign, parse_vary, run_campaign
+
+VARY = ["--vary", "disturbance.0.roll=uniform(-12, 12)", "--vary", "initial.position.0=normal(2.0, 0.2)"]
+
+
+def read_rows(path):
+    with open(path, newline="") as f:
+        return list(csv.DictReader(f))
+
+
+def test_sweep_writes_results_summary_and_figures(tmp_path, capsys):
+    out = tmp_path / "c"
+    args = ["sweep", "paper_table2", "-c", "eso-dsmc", "--samples", "6", *VARY, "--out", str(out), "--set",
+            "duration=2.5", "--seed", "3"]  # fmt: skip
+    assert main(args) == 0
+    assert "failure rate 0.0%" in capsys.readouterr().out
+    rows = read_rows(out / "results.csv")
+    assert sorted(int(r["sample"]) for r in rows) == list(range(6))
+    summary = json.loads((out / "summary.json").read_text())
+    rmse = np.array([float(r["position_rmse"]) for r in rows])
+    stats = summary["metrics"]["position_rmse"]
+    assert stats["mean"] == pytest.approx(rmse.mean()) and stats["worst"] == pytest.approx(rmse.max())
+    assert stats["p95"] == pytest.approx(np.percentile(rmse, 95))
+    assert summary["failure_rate"] == 0.0 and summary["worst"]["sample"] == int(rmse.argmax())
+    assert (out / "figures" / "distributions.png").is_file()
+    # `quadsim run --set` with a sample's values reproduces it exactly
+    row = rows[0]
+    sets = ["duration=2.5", f"disturbance.0.roll={row['disturbance.0.roll']}",
+            f"initial.position.0={row['initial.position.0']}"]  # fmt: skip
+    again = run_scenario(load_scenario("paper_table2", sets), "eso-dsmc")
+    assert again.metrics.position_rmse == pytest.approx(float(row["position_rmse"]), rel=1e-9)
+
+
+def test_grid_is_the_product_and_draws_a_heatmap(tmp_path):
+    out = tmp_path / "g"
+    args = ["sweep", "hover", "-c", "pd", "--grid", "--vary", "plant.mass=linspace(1.8, 2.2, 3)", "--vary",
+            "controllers.pd.attitude_kp=linspace(50, 150, 2)", "--out", str(out), "--set", "duration=1"]  # fmt: skip
+    assert main(args) == 0
+    rows = read_rows(out / "results.csv")
+    pairs = {(float(r["plant.mass"]), float(r["controllers.pd.attitude_kp"])) for r in rows}
+    assert pairs == {(m, k) for m in (1.8, 2.0, 2.2) for k in (50.0, 150.0)}
+    assert (out / "figures" / "heatmap.svg").is_file()
+
+
+def test_a_killed_campaign_resumes_with_every_sample_once(tmp_path):
+    out = tmp_path / "k"
+    command = [sys.executable, "-m", "quadsim", "sweep", "hover", "-c", "pd", "--samples", "8", "--vary",
+               "plant.mass=uniform(1.9, 2.1)", "--out", str(out), "--set", "duration=2", "--chunk-size", "1"]  # fmt: skip
+    process = subprocess.Popen(command, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True)
+    deadline = time.monotonic() + 60
+    while time.monotonic() < deadline and process.poll() is None:
+        if (out / "results.csv").is_file() and len(read_rows(out / "results.csv")) >= 2:
+            break
+        time.sleep(0.05)
+    os.killpg(process.pid, signal.SIGKILL)
+    process.wait()
+    before = read_rows(out / "results.csv")
+    assert 0 < len(before) < 8, "the campaign should have been killed half-way"
+    assert subprocess.run(command, capture_output=True).returncode == 0
+    after = read_rows(out / "results.csv")
+    ids = [int(r["sample"]) for r in after]
+    assert sorted(ids) == list(range(8)), "every sample exactly once"
+    kept = {r["sample"]: r for r in after}
+    for row in before:
+        assert kept[row["sample"]] == row, "rows computed before the kill are kept, not recomputed"
+
+
+def test_a_half_written_last_line_is_dropped_and_rerun(tmp_path):
+    campaign = make_campaign("hover", "pd", ["plant.mass=uniform(1.9, 2.1)"], 3, False, 0, ["duration=0.5"])
+    run_campaign(campaign, tmp_path, progress=False, workers=1)
+    text = (tmp_path / "results.csv").read_text()
+    (tmp_path / "results.csv").write_text(text[: text.rstrip("\n").rfind("\n") + 1] + "2,1.95,compl")
+    assert ResultsFile(tmp_path, campaign).done() == {0, 1}
+    run_campaign(campaign, tmp_path, progress=False, workers=1)
+    assert sorted(int(r["sample"]) for r in read_rows(tmp_path / "results.csv")) == [0, 1, 2]
+
+
+def test_dask_local_cluster_gives_the_local_results(tmp_path):
+    distributed = pytest.importorskip("distributed")
+    campaign = make_campaign("paper_table2", "eso-dsmc", ["disturbance.0.roll=uniform(-12, 12)"], 4, False, 5,
+                             ["duration=2.5"], chunk_size=2)  # fmt: skip
+    local = run_campaign(campaign, tmp_path / "local", progress=False, workers=1)
+    with distributed.LocalCluster(n_workers=2, threads_per_worker=1, host="127.0.0.1", dashboard_address=None,
+                                  processes=True) as cluster:  # fmt: skip
+        remote = run_campaign(campaign, tmp_path / "dask", scheduler=cluster.scheduler_address, progress=False)
+    assert remote["metrics"] == local["metrics"]
+    assert read_rows(tmp_path / "dask" / "results.csv") == read_rows(tmp_path / "local" / "results.csv")
+
+
+@pytest.mark.parametrize(("vary", "pattern"), [
+    ("disturbance.0.roll", "expected KEY=DIST"),
+    ("disturbance.0.roll=gauss(0, 1)", "is not a distribution"),
+    ("disturbance.0.roll=uniform(3, 1)", "needs a < b"),
+    ("disturbance.0.roll=normal(0, -1)", "sigma > 0"),
+    ("disturbance.0.roll=uniform(0, x)", "must be finite numbers"),
+    ("disturbance.0.roll=linspace(0, 1, 3)", "linspace needs --grid"),
+    ("disturbance.7.roll=uniform(0, 1)", "there are 2 entries"),
+    ("plant.mass=uniform(-3, -1)", "must be > 0"),
+    ("colour=uniform(0, 1)", "unknown field"),
+])  # fmt: skip
+def test_bad_vary_is_one_line_and_exit_2(tmp_path, capsys, vary, pattern):
+    assert main(["sweep", "paper_table2", "-c", "eso-dsmc", "--samples", "2", "--vary", vary,
+                 "--out", str(tmp_path / "x")]) == 2  # fmt: skip
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and pattern in err, err
+    assert not (tmp_path / "x").exists()
+
+
+def test_parse_vary():
+    assert parse_vary("a.b=uniform(-1, 2.5)").args == (-1.0, 2.5)
+    assert parse_vary("a=choice(1, 2, 3)").kind == "choice"
+    with pytest.raises(ConfigError, match="takes 2 arguments"):
+        parse_vary("a=uniform(1)")
