@@ -167,9 +167,10 @@ def bench_rotorpy() -> dict:
 
     rotorpy = min((rotorpy_helix(2.0) for _ in range(2)), key=lambda r: r["us_per_step"])
     ours = bench_single_run()
+    speedup = rotorpy["us_per_step"] / ours["us_per_step_closed_loop"]
     return {"rotorpy_us_per_step": round(rotorpy["us_per_step"], 1),
-            "quadsim_us_per_step": ours["us_per_step_closed_loop"],
-            "speedup": round(rotorpy["us_per_step"] / ours["us_per_step_closed_loop"], 1), "target_speedup": 250}  # fmt: skip
+            "quadsim_us_per_step": ours["us_per_step_closed_loop"], "speedup": round(speedup, 1),
+            "target_speedup": 250}  # fmt: skip
 
 
 BENCHMARKS: dict[str, Callable[[], dict]] = {

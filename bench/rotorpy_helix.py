@@ -44,9 +44,9 @@ def main(seconds: float = 2.0) -> dict:
     steps = len(result["time"])
     import rotorpy
 
+    final_error = float(np.linalg.norm(result["state"]["x"][-1] - Helix().update(seconds)["x"]))
     return {"rotorpy_version": getattr(rotorpy, "__version__", "3"), "simulated_s": seconds, "steps": steps,
-            "us_per_step": wall / steps * 1e6,
-            "final_position_error_m": float(np.linalg.norm(result["state"]["x"][-1] - Helix().update(seconds)["x"]))}  # fmt: skip
+            "us_per_step": wall / steps * 1e6, "final_position_error_m": final_error}  # fmt: skip
 
 
 if __name__ == "__main__":

@@ -148,6 +148,9 @@ class MujocoQuadPlant:
         overrides = overrides or PlantOverrides()
         self.nominal_params = params_from_model(compile_vehicle(scene, PlantOverrides(), timestep))
         self.model = compile_vehicle(scene, overrides, timestep)
+        # quadsim reads the state, not the MJCF's sensors; skipping them (the accelerometer needs
+        # a post-constraint pass) saves 0.7 µs of a 2 µs step.
+        self.model.opt.disableflags |= mujoco.mjtDisableBit.mjDSBL_SENSOR
         self.data = mujoco.MjData(self.model)
         self.params = params_from_model(self.model)
         self.timestep = timestep

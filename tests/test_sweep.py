@@ -64,8 +64,10 @@ def test_grid_is_the_product_and_draws_a_heatmap(tmp_path):
 def test_a_killed_campaign_resumes_with_every_sample_once(tmp_path):
     out = tmp_path / "k"
     command = [sys.executable, "-m", "quadsim", "sweep", "hover", "-c", "pd", "--samples", "8", "--vary",
-               "plant.mass=uniform(1.9, 2.1)", "--out", str(out), "--set", "duration=2", "--chunk-size", "1"]  # fmt: skip
-    process = subprocess.Popen(command, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True)
+               "plant.mass=uniform(1.9, 2.1)", "--out", str(out), "--set", "duration=2",
+               "--chunk-size", "1"]  # fmt: skip
+    process = subprocess.Popen(command, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
+                               start_new_session=True)  # fmt: skip
     deadline = time.monotonic() + 60
     while time.monotonic() < deadline and process.poll() is None:
         if (out / "results.csv").is_file() and len(read_rows(out / "results.csv")) >= 2:
