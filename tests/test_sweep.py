@@ -105,7 +105,11 @@ def test_dask_local_cluster_gives_the_local_results(tmp_path):
                                   processes=True) as cluster:  # fmt: skip
         remote = run_campaign(campaign, tmp_path / "dask", scheduler=cluster.scheduler_address, progress=False)
     assert remote["metrics"] == local["metrics"]
-    assert read_rows(tmp_path / "dask" / "results.csv") == read_rows(tmp_path / "local" / "results.csv")
+
+    def by_sample(folder):  # rows are appended in the order chunks finish
+        return sorted(read_rows(tmp_path / folder / "results.csv"), key=lambda r: int(r["sample"]))
+
+    assert by_sample("dask") == by_sample("local")
 
 
 @pytest.mark.parametrize(("vary", "pattern"), [
