@@ -23,8 +23,9 @@ VARY = ["--vary", "disturbance.0.roll=uniform(-12, 12)", "--vary", "initial.posi
 
 
 def read_rows(path):
+    """The rows of results.csv by sample id (they are appended in the order chunks finish)."""
     with open(path, newline="") as f:
-        return list(csv.DictReader(f))
+        return sorted(csv.DictReader(f), key=lambda r: int(r["sample"]))
 
 
 def test_sweep_writes_results_summary_and_figures(tmp_path, capsys):
@@ -105,11 +106,7 @@ def test_dask_local_cluster_gives_the_local_results(tmp_path):
                                   processes=True) as cluster:  # fmt: skip
         remote = run_campaign(campaign, tmp_path / "dask", scheduler=cluster.scheduler_address, progress=False)
     assert remote["metrics"] == local["metrics"]
-
-    def by_sample(folder):  # rows are appended in the order chunks finish
-        return sorted(read_rows(tmp_path / folder / "results.csv"), key=lambda r: int(r["sample"]))
-
-    assert by_sample("dask") == by_sample("local")
+    assert read_rows(tmp_path / "dask" / "results.csv") == read_rows(tmp_path / "local" / "results.csv")
 
 
 @pytest.mark.parametrize(("vary", "pattern"), [
