@@ -108,8 +108,9 @@ def bench_video() -> dict:
     import tempfile
 
     from quadsim import assets
-    from quadsim.render import VideoSettings, export_video
+    from quadsim.render import export_video
     from quadsim.runs import run_scenario
+    from quadsim.types import VideoSettings
 
     result = run_scenario(load_scenario("paper_table2"), "eso-dsmc").result
     out = {}

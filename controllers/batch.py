@@ -107,7 +107,23 @@ class _Observers:
         return np.where(self.enabled, u, control), np.where(self.enabled, d_hat, np.nan)
 
 
-class BatchEsoDsmcController:
+class _BatchLaw:
+    """What both batched laws share: attitude observers, desired-angle filters, reset."""
+
+    def _observers_and_filters(self, gains: Sequence, damping_rate: np.ndarray, dt: float) -> None:
+        self._observers = _Observers(np.array([_column(gains, "observer_gain", i) for i in range(3)]), damping_rate,
+                                     np.array([x.observer for x in gains]), dt)  # fmt: skip
+        frequency, damping = _column(gains, "filter_frequency"), _column(gains, "filter_damping")
+        self._filters = (_BatchFilter(frequency, damping, dt), _BatchFilter(frequency, damping, dt))
+
+    def reset(self) -> None:
+        """Clear observers and filters."""
+        self._observers.reset()
+        for f in self._filters:
+            f.reset()
+
+
+class BatchEsoDsmcController(_BatchLaw):
     """ESO + dual-power SMC (and DSMC) over N vehicles; see :class:`controllers.eso_dsmc.EsoDsmcController`.
 
     Args:
@@ -136,18 +152,7 @@ class BatchEsoDsmcController:
         self._pslope_sign, self._slope_sign = bool((self._pslope == 0).any()), bool((self._slope == 0).any())
         self._all_dual = bool(self._dual.all())
         self._a = np.array(params.rotational_damping_rate)[:, None] * np.ones((3, self.n))
-        self._observers = _Observers(
-            np.array([_column(g, "observer_gain", i) for i in range(3)]), self._a,
-            np.array([x.observer for x in g]), dt,
-        )  # fmt: skip
-        frequency, damping = _column(g, "filter_frequency"), _column(g, "filter_damping")
-        self._filters = (_BatchFilter(frequency, damping, dt), _BatchFilter(frequency, damping, dt))
-
-    def reset(self) -> None:
-        """Clear observers and filters."""
-        self._observers.reset()
-        for f in self._filters:
-            f.reset()
+        self._observers_and_filters(g, self._a, dt)
 
     def update(self, t: float, state: VehicleState, ref: ReferenceSample) -> ControllerOutput:
         """Commands for every vehicle; the output's fields are arrays of shape (N,).
@@ -196,7 +201,7 @@ def _rows(a, b, c, n: int) -> np.ndarray:
     return np.array([a + np.zeros(n), b + np.zeros(n), c + np.zeros(n)])
 
 
-class BatchPdController:
+class BatchPdController(_BatchLaw):
     """The PD baseline over N vehicles; see :class:`controllers.pd.PdController`."""
 
     def __init__(self, gains: Sequence[PdGains], params: VehicleParams, dt: float):
@@ -206,17 +211,7 @@ class BatchPdController:
         self._kd = np.array([_column(g, "position_kd", i) for i in range(3)])
         self._akp = np.array([_column(g, "attitude_kp", i) for i in range(3)])
         self._akd = np.array([_column(g, "attitude_kd", i) for i in range(3)])
-        a = np.array(params.rotational_damping_rate)[:, None] * np.ones((3, self.n))
-        self._observers = _Observers(np.array([_column(g, "observer_gain", i) for i in range(3)]), a,
-                                     np.array([x.observer for x in g]), dt)  # fmt: skip
-        frequency, damping = _column(g, "filter_frequency"), _column(g, "filter_damping")
-        self._filters = (_BatchFilter(frequency, damping, dt), _BatchFilter(frequency, damping, dt))
-
-    def reset(self) -> None:
-        """Clear observers and filters."""
-        self._observers.reset()
-        for f in self._filters:
-            f.reset()
+        self._observers_and_filters(g, np.array(params.rotational_damping_rate)[:, None] * np.ones((3, self.n)), dt)
 
     def update(self, t: float, state: VehicleState, ref: ReferenceSample) -> ControllerOutput:
         """Commands for every vehicle; the output's fields are arrays of shape (N,)."""

@@ -227,7 +227,8 @@ def _open_live_viewer(args: argparse.Namespace):
 def _video_settings(args: argparse.Namespace, scenario):
     """Video settings from flags over the scenario's ``[video]``, the camera checked against the scene."""
     from quadsim.errors import ConfigError
-    from quadsim.render import VideoSettings, check_camera
+    from quadsim.render import check_camera
+    from quadsim.types import VideoSettings
 
     settings = VideoSettings(
         fps=args.fps or scenario.video.fps,

@@ -23,6 +23,7 @@ from types import TracebackType
 import numpy as np
 
 from quadsim.errors import RenderError
+from quadsim.types import VideoSettings
 
 GL_BACKENDS = ("egl", "osmesa")
 _GL_PACKAGES = {
@@ -57,22 +58,6 @@ def choose_gl_backend() -> str:
     raise RenderError(
         "offscreen rendering needs an OpenGL backend and none works here; install " + " or ".join(_GL_PACKAGES.values())
     )
-
-
-@dataclass(frozen=True)
-class VideoSettings:
-    """What to render.
-
-    Attributes:
-      fps: frames per second of simulated time.
-      width, height: frame size, pixels.
-      camera: MJCF camera name.
-    """
-
-    fps: int = 30
-    width: int = 640
-    height: int = 480
-    camera: str = "track"
 
 
 class OffscreenRenderer:

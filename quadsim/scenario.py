@@ -27,7 +27,7 @@ from quadsim.expressions import parse_expression
 from quadsim.metrics import SCALAR_METRICS
 from quadsim.references import ExpressionReference
 from quadsim.simulate import Limits, substeps
-from quadsim.types import InitialCondition, PlantOverrides
+from quadsim.types import InitialCondition, PlantOverrides, VideoSettings
 
 DEFAULT_SCENARIO = "paper_table2"
 _NAME = re.compile(r"^[A-Za-z0-9][A-Za-z0-9_.-]{0,63}$")
@@ -61,22 +61,6 @@ class MetricsConfig:
 
     transient: float = 2.0
     settle_band: float = 0.05
-
-
-@dataclass(frozen=True)
-class VideoConfig:
-    """Offscreen video settings.
-
-    Attributes:
-      fps: frames per second of the video (sim time).
-      width, height: frame size, pixels.
-      camera: MJCF camera name.
-    """
-
-    fps: int = 30
-    width: int = 640
-    height: int = 480
-    camera: str = "track"
 
 
 @dataclass(frozen=True)
@@ -125,7 +109,7 @@ class Scenario:
     metrics: MetricsConfig
     expect: Mapping[str, float]
     limits: Limits
-    video: VideoConfig
+    video: VideoSettings
     raw: Mapping[str, Any] = field(repr=False, default_factory=dict)
 
     def controller(self, name: str) -> ControllerChoice:
@@ -593,9 +577,9 @@ def _limits(value: Any) -> Limits:
     return limits
 
 
-def _video(value: Any) -> VideoConfig:
+def _video(value: Any) -> VideoSettings:
     t = _Table(value, "video")
-    config = VideoConfig(
+    config = VideoSettings(
         fps=t.integer("fps", 30, minimum=1, maximum=240),
         width=t.integer("width", 640, minimum=16, maximum=4096),
         height=t.integer("height", 480, minimum=16, maximum=4096),

@@ -152,3 +152,19 @@ class PlantOverrides:
     inertia: tuple[float, float, float] | None = None
     translational_drag: tuple[float, float, float] | None = None
     rotational_drag: tuple[float, float, float] | None = None
+
+
+@dataclass(frozen=True, slots=True)
+class VideoSettings:
+    """What an offscreen video shows.
+
+    Attributes:
+      fps: frames per second of simulated time.
+      width, height: frame size, pixels.
+      camera: MJCF camera name.
+    """
+
+    fps: int = 30
+    width: int = 640
+    height: int = 480
+    camera: str = "track"
