@@ -15,7 +15,6 @@ from types import TracebackType
 from typing import Protocol
 
 import mujoco
-import numpy as np
 
 from quadsim import assets
 from quadsim.errors import AssetError, SimulationDiverged
@@ -248,17 +247,3 @@ class MujocoQuadPlant:
         if self._warnings:
             message = " ".join(self._warnings[0].split()).rstrip(".")
             raise SimulationDiverged(f"MuJoCo warned: {message}", self.data.time)
-
-    @property
-    def time(self) -> float:
-        """Simulation time, s."""
-        return float(self.data.time)
-
-    def set_pose(self, qpos: np.ndarray) -> None:
-        """Set the free joint's position and orientation and update kinematics (for rendering).
-
-        Args:
-          qpos: position (m, world) and quaternion (w, x, y, z), shape (7,).
-        """
-        self._qpos[:] = qpos
-        mujoco.mj_kinematics(self.model, self.data)
