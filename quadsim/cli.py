@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import contextlib
+import os
 import sys
 from collections.abc import Sequence
 from pathlib import Path
@@ -97,6 +98,9 @@ def main(argv: Sequence[str] | None = None) -> int:
         if args.command == "sweep":
             return _sweep(args)
         return _list()
+    except BrokenPipeError:  # the output went into `head` or a pager that closed early
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+        return EXIT_OK
     except (RenderError, RecordingError) as exc:  # the machine, not the input; the message says what to do
         print(f"quadsim: error: {exc}", file=sys.stderr)
         return EXIT_FAILED
