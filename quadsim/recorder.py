@@ -8,6 +8,7 @@ does not import rerun itself, so the command line stays light.
 from __future__ import annotations
 
 import multiprocessing
+import sys
 from pathlib import Path
 from types import TracebackType
 
@@ -42,9 +43,10 @@ class RecordingWriter:
     """
 
     def __init__(self) -> None:
-        # fork starts at once with this process's imports; the parent holds no threads or GL
-        # state at this point. Elsewhere spawn is the only start method.
-        method = "fork" if "fork" in multiprocessing.get_all_start_methods() else "spawn"
+        # fork starts at once with this process's imports. It is safe only while no threads
+        # run here, so once rerun is loaded (live viewing starts its threads) spawn is used.
+        can_fork = "fork" in multiprocessing.get_all_start_methods() and "rerun" not in sys.modules
+        method = "fork" if can_fork else "spawn"
         context = multiprocessing.get_context(method)
         self._jobs = context.Queue()
         self._errors = context.Queue()

@@ -437,6 +437,7 @@ def run_campaign(campaign: Campaign, out: Path, *, scheduler: str | None = None,
 
     from quadsim.runs import write_atomically
 
+    tqdm.monitor_interval = 0  # no monitor thread: the local workers are forked from this process
     results = ResultsFile(out, campaign)
     done = results.done()
     todo_ids = [i for i in range(campaign.samples) if i not in done]

@@ -108,9 +108,10 @@ def test_connect_streams_the_run_live(tmp_path):
                 break
             except OSError:
                 time.sleep(0.2)
-        code = main(["run", "hover", "--out", str(tmp_path / "out"), "--set", "duration=3", "--no-record",
+        code = main(["run", "hover", "--out", str(tmp_path / "out"), "--set", "duration=3",
                      "--connect", f"127.0.0.1:{port}"])  # fmt: skip
         assert code == 0
+        assert (tmp_path / "out" / "hover__compare.rrd").is_file()  # files are written beside the live stream
         time.sleep(1.0)
     finally:
         server.terminate()
