@@ -21,6 +21,7 @@ import mujoco
 import numpy as np
 
 from quadsim.disturbances import sample_disturbances
+from quadsim.errors import SimulationDiverged
 from quadsim.scenario import Scenario
 from quadsim.simulate import substeps
 from quadsim.types import ReferenceSample, VehicleParams, VehicleState
@@ -76,6 +77,11 @@ class BatchPlant:
         self._xfrc = self.data.xfrc_applied[1:]
         self._yaw = np.zeros(n)
         self._warnings: list[str] = []
+
+    @property
+    def warnings(self) -> list[str]:
+        """MuJoCo's warnings since the last reset (any of them invalidates the whole batch)."""
+        return self._warnings
 
     def __enter__(self) -> BatchPlant:
         self._previous = mujoco.get_mju_user_warning()
@@ -326,8 +332,8 @@ def simulate_batch(samples: Sequence[BatchSample], controller: str, *, record: b
                                np.where(live[:, None], force[row], 0.0))  # fmt: skip
                     if not live.all():
                         plant.hold(~live)
-                if plant._warnings:
-                    raise RuntimeError(f"MuJoCo warned in a batch: {plant._warnings[0]}")
+                if plant.warnings:
+                    raise SimulationDiverged(f"MuJoCo warned in a batch ({plant.warnings[0].strip()})", t)
     return BatchOutcome(
         status=list(status), reason=reason, end_time=end_time.tolist(),
         metrics=[metrics.metrics(i, status[i] == "completed") for i in range(n)],

@@ -22,7 +22,7 @@ from pathlib import Path
 
 import numpy as np
 
-from quadsim.errors import ConfigError
+from quadsim.errors import ConfigError, SimulationDiverged
 
 DISTRIBUTIONS = {"uniform": 2, "normal": 2, "choice": None, "linspace": 3}
 RESULT_METRICS = ("position_rmse", "position_max_error", "settling_time", "yaw_rmse", "max_tilt",
@@ -184,12 +184,17 @@ def run_chunk(campaign: Campaign, ids: Sequence[int]) -> list[dict]:
             valid.append(i)
         except ConfigError as exc:
             rows.append(_row(campaign, i, values[i], "invalid", str(exc), 0.0, {}))
-    if samples and campaign.controller in BATCH_CONTROLLERS:
-        outcome = simulate_batch(samples, campaign.controller)
+    batched = samples and campaign.controller in BATCH_CONTROLLERS
+    if batched:
+        try:
+            outcome = simulate_batch(samples, campaign.controller)
+        except SimulationDiverged:  # MuJoCo itself failed: find the culprit run by run
+            batched = False
+    if batched:
         for k, i in enumerate(valid):
             rows.append(_row(campaign, i, values[i], outcome.status[k], outcome.reason[k], outcome.end_time[k],
                              outcome.metrics[k]))  # fmt: skip
-    else:  # no batched implementation: one run after another
+    else:  # no batched implementation (or a failed batch): one run after another
         for sample, i in zip(samples, valid):
             o = run_scenario(sample.scenario, campaign.controller)
             rows.append(_row(campaign, i, values[i], o.result.status.value, o.result.reason, o.result.end_time,

@@ -17,7 +17,7 @@ from quadsim.cli import main
 from quadsim.errors import ConfigError
 from quadsim.runs import run_scenario
 from quadsim.scenario import load_scenario
-from quadsim.sweep import ResultsFile, make_campaign, parse_vary, run_campaign
+from quadsim.sweep import ResultsFile, make_campaign, parse_vary, run_campaign, run_chunk
 
 VARY = ["--vary", "disturbance.0.roll=uniform(-12, 12)", "--vary", "initial.position.0=normal(2.0, 0.2)"]
 
@@ -133,3 +133,30 @@ def test_parse_vary():
     assert parse_vary("a=choice(1, 2, 3)").kind == "choice"
     with pytest.raises(ConfigError, match="takes 2 arguments"):
         parse_vary("a=uniform(1)")
+
+
+DEATH_MARKER = None  # set by the test below before the workers fork
+
+
+def _dies_once(campaign, ids):
+    """run_chunk, except that the first worker to get sample 1 exits without a word."""
+    if 1 in ids and not DEATH_MARKER.exists():
+        DEATH_MARKER.write_text("x")
+        os._exit(1)
+    return run_chunk(campaign, ids)
+
+
+def test_a_local_worker_that_dies_is_reported_and_its_chunk_retried(tmp_path, monkeypatch):
+    import quadsim.sweep as sweep
+
+    global DEATH_MARKER
+    DEATH_MARKER = tmp_path / "died"
+    monkeypatch.setattr(sweep, "run_chunk", _dies_once)
+    campaign = make_campaign("hover", "pd", ["plant.mass=uniform(1.9, 2.1)"], 4, False, 0, ["duration=0.3"],
+                             chunk_size=1)  # fmt: skip
+    reports: list[str] = []
+    rows: list[dict] = []
+    sweep.run_local(campaign, [[0], [1], [2], [3]], rows.extend, workers=2, report=reports.append)
+    assert DEATH_MARKER.exists()
+    assert sorted(r["sample"] for r in rows) == [0, 1, 2, 3]
+    assert any("a worker died" in r for r in reports)
