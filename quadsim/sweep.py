@@ -157,8 +157,10 @@ def make_campaign(scenario: str, controller: str, vary: Sequence[str], samples: 
             raise ConfigError(f"use {need}", source=f"--vary {text}")
     if grid:
         samples = int(np.prod([int(r.args[2]) for r in rules]))
-    elif samples < 1:
-        raise ConfigError("--samples must be at least 1", source="quadsim sweep")
+    elif not 1 <= samples <= 1_000_000:
+        raise ConfigError("--samples must be between 1 and 1000000", source="quadsim sweep")
+    if samples > 1_000_000:
+        raise ConfigError(f"the grid has {samples} points; at most 1000000", source="quadsim sweep")
     path = str(resolve_scenario_path(scenario))
     campaign = Campaign(path, controller, tuple(vary), samples, grid, seed, tuple(overrides), chunk_size)
     first = load_scenario(path, campaign.assignments(campaign.values()[0]))
