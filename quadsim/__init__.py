@@ -32,6 +32,15 @@ _EXPORTS = {
     "ReferenceSample": "quadsim.types",
     "InitialCondition": "quadsim.types",
     "PlantOverrides": "quadsim.types",
+    "VideoSettings": "quadsim.types",
+    "IdealQuadPlant": "quadsim.ideal_plant",
+    "simulate_batch": "quadsim.batch",
+    "BatchSample": "quadsim.batch",
+    "make_campaign": "quadsim.sweep",
+    "run_campaign": "quadsim.sweep",
+    "run_variants": "quadsim.compare",
+    "write_recording": "quadsim.recording",
+    "export_video": "quadsim.render",
 }
 
 __all__ = ["__version__", *_EXPORTS]
