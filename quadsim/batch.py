@@ -319,7 +319,8 @@ def simulate_batch(samples: Sequence[BatchSample], controller: str, *, record: b
                 moment = np.array([out.moment_x, out.moment_y, out.moment_z]).T
                 thrust = out.thrust
                 _check_limits(state, ref, out, t, limits, live, status, reason, end_time)
-                if not live.all():
+                everyone = bool(live.all())
+                if not everyone:
                     thrust = np.where(live, thrust, params.mass * params.gravity)
                     moment = np.where(live[:, None], moment, 0.0)
                 metrics.add(t, live, state, ref, out, moment, angular[j * n_sub])
@@ -328,9 +329,11 @@ def simulate_batch(samples: Sequence[BatchSample], controller: str, *, record: b
                     thrusts.append(out.thrust)
                 for k in range(n_sub):
                     row = j * n_sub + k
-                    plant.step(thrust, moment, np.where(live[:, None], angular[row], 0.0),
-                               np.where(live[:, None], force[row], 0.0))  # fmt: skip
-                    if not live.all():
+                    if everyone:
+                        plant.step(thrust, moment, angular[row], force[row])
+                    else:
+                        plant.step(thrust, moment, np.where(live[:, None], angular[row], 0.0),
+                                   np.where(live[:, None], force[row], 0.0))  # fmt: skip
                         plant.hold(~live)
                 if plant.warnings:
                     raise SimulationDiverged(f"MuJoCo warned in a batch ({plant.warnings[0].strip()})", t)
