@@ -8,6 +8,8 @@ import math
 from collections.abc import Mapping
 from typing import Any, NamedTuple, Protocol, TypeVar, get_args, get_origin, get_type_hints
 
+from controllers.filters import CommandFilter
+from controllers.observer import DisturbanceObserver
 from quadsim.errors import ConfigError
 from quadsim.types import ReferenceSample, VehicleParams, VehicleState
 
@@ -58,6 +60,23 @@ class Controller(Protocol):
 
     def update(self, t: float, state: VehicleState, ref: ReferenceSample) -> ControllerOutput:
         """Compute the command for the tick at time ``t`` (s)."""
+
+
+class AttitudeCommandStages:
+    """The stages both cascaded controllers share: an observer per attitude channel and the
+    roll and pitch command filters, with one :meth:`reset` for all of them."""
+
+    def _build_stages(self, gains: Any, damping_rate: tuple[float, float, float], dt: float) -> None:
+        # gains needs observer_gain (per channel), filter_frequency and filter_damping.
+        self._observers = tuple(DisturbanceObserver(n, a, dt) for n, a in zip(gains.observer_gain, damping_rate))
+        self._filters = tuple(CommandFilter(gains.filter_frequency, gains.filter_damping, dt) for _ in range(2))
+
+    def reset(self) -> None:
+        """Clear the observers and the command filters."""
+        for observer in self._observers:
+            observer.reset()
+        for command_filter in self._filters:
+            command_filter.reset()
 
 
 class ControllerFactory(Protocol):

@@ -75,7 +75,6 @@ class _Observers:
     def __init__(self, gain: np.ndarray, damping_rate: np.ndarray, enabled: np.ndarray, dt: float):
         self.gain, self.damping_rate, self.enabled, self.dt = gain, damping_rate, enabled, dt
         self.any, self.all = bool(enabled.any()), bool(enabled.all())
-        self._nan = np.full(len(enabled), np.nan)
         self.mu = np.zeros_like(gain)
 
     def reset(self) -> None:
@@ -92,18 +91,6 @@ class _Observers:
         if self.all:
             return u, d_hat
         self.mu = np.where(self.enabled, self.mu, 0.0)
-        return np.where(self.enabled, u, control), np.where(self.enabled, d_hat, np.nan)
-
-    def compensate(self, i: int, rate: np.ndarray, control: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        if not self.any:
-            return control, self._nan
-        n = self.gain[i]
-        d_hat = self.mu[i] + n * rate
-        u = control - d_hat
-        self.mu[i] = self.mu[i] + self.dt * n * (self.damping_rate[i] * rate - u - d_hat)
-        if self.all:
-            return u, d_hat
-        self.mu[i] = np.where(self.enabled, self.mu[i], 0.0)
         return np.where(self.enabled, u, control), np.where(self.enabled, d_hat, np.nan)
 
 
@@ -222,15 +209,11 @@ class BatchPdController(_BatchLaw):
         collective, roll_cmd, pitch_cmd = _invert(ux, uy, uz, ref.yaw + np.zeros(self.n))
         roll_d, droll_d, _ = self._filters[0].update(roll_cmd)
         pitch_d, dpitch_d, _ = self._filters[1].update(pitch_cmd)
-        desired = ((roll_d, droll_d), (pitch_d, dpitch_d), (ref.yaw, ref.yaw_rate))
-        angles = (state.roll, state.pitch, state.yaw)
-        rates = (state.roll_rate, state.pitch_rate, state.yaw_rate)
-        u, d_hat = [], []
-        for i in range(3):
-            ui = self._akp[i] * (desired[i][0] - angles[i]) + self._akd[i] * (desired[i][1] - rates[i])
-            ui, di = self._observers.compensate(i, rates[i], ui)
-            u.append(ui)
-            d_hat.append(di)
+        angle_d = np.array([roll_d, pitch_d, ref.yaw + np.zeros(self.n)])
+        rate_d = np.array([droll_d, dpitch_d, ref.yaw_rate + np.zeros(self.n)])
+        angle = np.array([state.roll, state.pitch, state.yaw])
+        rate = np.array([state.roll_rate, state.pitch_rate, state.yaw_rate])
+        u, d_hat = self._observers.compensate_all(rate, self._akp * (angle_d - angle) + self._akd * (rate_d - rate))
         ix, iy, iz = self.params.inertia
         nan = np.full(self.n, np.nan)
         return ControllerOutput(self.params.mass * collective, ix * u[0], iy * u[1], iz * u[2], roll_d, pitch_d,

@@ -14,10 +14,8 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 from controllers.attitude import invert_thrust_vector
-from controllers.base import ControllerOutput, choice, non_negative, positive
+from controllers.base import AttitudeCommandStages, ControllerOutput, choice, non_negative, positive
 from controllers.dsmc import SWITCHING_FUNCTIONS, AttitudeSlidingMode, PositionSlidingMode
-from controllers.filters import CommandFilter
-from controllers.observer import DisturbanceObserver
 from quadsim.types import ReferenceSample, VehicleParams, VehicleState
 
 Triple = tuple[float, float, float]
@@ -71,7 +69,7 @@ class EsoDsmcGains:
     filter_damping: float = positive(1.0)
 
 
-class EsoDsmcController:
+class EsoDsmcController(AttitudeCommandStages):
     """ESO + dual-power SMC of the paper (or plain DSMC with ``observer = False``).
 
     Args:
@@ -88,9 +86,7 @@ class EsoDsmcController:
             for c, eps, eta, k in zip(g.position_surface, g.position_epsilon, g.position_eta,
                                       params.translational_damping_rate)
         )  # fmt: skip
-        self._observers = tuple(
-            DisturbanceObserver(n, a, dt) for n, a in zip(g.observer_gain, params.rotational_damping_rate)
-        )
+        self._build_stages(g, params.rotational_damping_rate, dt)
         self._attitude = tuple(
             AttitudeSlidingMode(g.attitude_surface[i], g.attitude_alpha[i], g.attitude_beta[i], g.attitude_k1[i],
                                 g.attitude_k2[i], params.rotational_damping_rate[i], g.switching, g.boundary_layer,
@@ -98,15 +94,7 @@ class EsoDsmcController:
                                 g.attitude_epsilon[i], g.attitude_eta[i])
             for i in range(3)
         )  # fmt: skip
-        self._filters = tuple(CommandFilter(g.filter_frequency, g.filter_damping, dt) for _ in range(2))
         self._mass, self._gravity, self._inertia = params.mass, params.gravity, params.inertia
-
-    def reset(self) -> None:
-        """Clear the observers and the command filters."""
-        for observer in self._observers:
-            observer.reset()
-        for command_filter in self._filters:
-            command_filter.reset()
 
     def update(self, t: float, state: VehicleState, ref: ReferenceSample) -> ControllerOutput:
         """Compute thrust and body moments for this tick; see the module docstring for the laws."""

@@ -5,9 +5,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 from controllers.attitude import invert_thrust_vector
-from controllers.base import ControllerOutput, non_negative, positive
-from controllers.filters import CommandFilter
-from controllers.observer import DisturbanceObserver
+from controllers.base import AttitudeCommandStages, ControllerOutput, non_negative, positive
 from quadsim.types import ReferenceSample, VehicleParams, VehicleState
 
 Triple = tuple[float, float, float]
@@ -40,7 +38,7 @@ class PdGains:
     filter_damping: float = positive(1.0)
 
 
-class PdController:
+class PdController(AttitudeCommandStages):
     """Cascaded PD with gravity and reference-acceleration feed-forward.
 
     Position: ``u1 = p̈_d − kp·e − kd·ė + g·e_z``; attitude: ``u = kp·E + kd·Ė`` (minus
@@ -55,15 +53,7 @@ class PdController:
     def __init__(self, gains: PdGains, params: VehicleParams, dt: float):
         self.gains, self.params, self.dt = gains, params, dt
         self._damping = params.rotational_damping_rate
-        self._observers = tuple(DisturbanceObserver(n, a, dt) for n, a in zip(gains.observer_gain, self._damping))
-        self._filters = tuple(CommandFilter(gains.filter_frequency, gains.filter_damping, dt) for _ in range(2))
-
-    def reset(self) -> None:
-        """Clear the command filters (and observers)."""
-        for observer in self._observers:
-            observer.reset()
-        for command_filter in self._filters:
-            command_filter.reset()
+        self._build_stages(gains, self._damping, dt)
 
     def update(self, t: float, state: VehicleState, ref: ReferenceSample) -> ControllerOutput:
         """Compute thrust and body moments for this tick."""

@@ -115,12 +115,7 @@ def _run(args: argparse.Namespace) -> int:
     from quadsim.tables import outcomes_table
 
     scenario = load_scenario(args.scenario, _with_plant(args))
-    names = args.controller or [c.name for c in scenario.controllers]
-    for name in names:  # every name is checked before anything runs or is written
-        try:
-            scenario.controller(name)
-        except Exception as exc:
-            raise type(exc)(f"--controller {name}: {exc}") from None
+    names = _controller_names(args, scenario)
     settings = _video_settings(args, scenario) if args.video else None
     live, live_error = _open_live_viewer(args)
     outcomes = []
@@ -157,6 +152,19 @@ def _run(args: argparse.Namespace) -> int:
     return EXIT_OK if all(o.ok for o in outcomes) and not live_error else EXIT_FAILED
 
 
+def _controller_names(args: argparse.Namespace, scenario) -> list[str]:
+    """``--controller`` names (else the scenario's), each checked before anything runs or is written."""
+    from quadsim.errors import ConfigError
+
+    names = args.controller or [c.name for c in scenario.controllers]
+    for name in names:
+        try:
+            scenario.controller(name)
+        except ConfigError as exc:
+            raise ConfigError(exc.message, source=f"--controller {name}") from None
+    return names
+
+
 def _with_plant(args: argparse.Namespace) -> list[str]:
     """The ``--set`` overrides, plus ``plant.model`` when ``--plant`` is given."""
     return [*args.overrides, *([f"plant.model={args.plant}"] if getattr(args, "plant", None) else [])]
@@ -168,12 +176,7 @@ def _compare(args: argparse.Namespace) -> int:
 
     overrides = _with_plant(args)
     scenario = load_scenario(args.scenario, overrides)
-    names = args.controller or [c.name for c in scenario.controllers]
-    for name in names:
-        try:
-            scenario.controller(name)
-        except Exception as exc:
-            raise type(exc)(f"--controller {name}: {exc}") from None
+    names = _controller_names(args, scenario)
     runs = run_variants(scenario.source, [Variant(name, name) for name in names], overrides)
     out = Path(args.out) / f"{scenario.name}__compare"
     write_comparison(runs, out, title=f"{scenario.name}: {scenario.description}")

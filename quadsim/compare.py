@@ -90,17 +90,12 @@ def run_variants(scenario: str | Path, variants: Sequence[Variant], overrides: S
         return list(pool.map(_run_one, jobs))
 
 
-def _cell(metrics: dict, key: str, fmt: str) -> str:
-    import math
+def _cells(run: VariantRun) -> list[str]:
+    from quadsim.tables import format_metric
 
-    value = metrics.get(key)
-    if value is None:
-        return "–"
-    if fmt == "deg":
-        return f"{math.degrees(value):.1f}"
-    if fmt == "sum":
-        return f"{sum(value):.0f}"
-    return fmt.format(value)
+    metrics = run.record.metrics
+    return [run.variant.label, run.record.result.status.value,
+            *(format_metric(metrics.get(key), fmt, missing="–") for _, key, fmt in TABLE_COLUMNS)]  # fmt: skip
 
 
 def markdown_table(runs: Sequence[VariantRun], *, notes: bool = False) -> str:
@@ -108,8 +103,7 @@ def markdown_table(runs: Sequence[VariantRun], *, notes: bool = False) -> str:
     header = ["run", "status", *(c[0] for c in TABLE_COLUMNS)] + (["what it shows"] if notes else [])
     lines = ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
     for run in runs:
-        cells = [run.variant.label, run.record.result.status.value,
-                 *(_cell(run.record.metrics, key, fmt) for _, key, fmt in TABLE_COLUMNS)]  # fmt: skip
+        cells = _cells(run)
         if notes:
             cells.append(run.variant.note)
         lines.append("| " + " | ".join(cells) + " |")
@@ -118,13 +112,9 @@ def markdown_table(runs: Sequence[VariantRun], *, notes: bool = False) -> str:
 
 def text_table(runs: Sequence[VariantRun]) -> str:
     """The same table aligned for a terminal."""
-    header = ["run", "status", *(c[0] for c in TABLE_COLUMNS)]
-    rows = [[r.variant.label, r.record.result.status.value,
-             *(_cell(r.record.metrics, key, fmt) for _, key, fmt in TABLE_COLUMNS)] for r in runs]  # fmt: skip
-    widths = [max(len(row[i]) for row in [header, *rows]) for i in range(len(header))]
-    lines = ["  ".join(h.ljust(w) for h, w in zip(header, widths)), "  ".join("-" * w for w in widths)]
-    lines += ["  ".join(c.ljust(w) for c, w in zip(row, widths)) for row in rows]
-    return "\n".join(lines)
+    from quadsim.tables import aligned_table
+
+    return aligned_table(["run", "status", *(c[0] for c in TABLE_COLUMNS)], [_cells(r) for r in runs])
 
 
 def write_comparison(runs: Sequence[VariantRun], out: Path, *, title: str) -> list[Path]:

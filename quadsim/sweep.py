@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import ast
 import csv
+import functools
 import itertools
 import json
 import math
@@ -52,6 +53,11 @@ class Vary:
         if self.kind == "choice":
             return [self.args[i] for i in rng.integers(0, len(self.args), n)]
         return np.linspace(self.args[0], self.args[1], int(self.args[2])).tolist()
+
+
+@functools.lru_cache(maxsize=64)
+def _parse_rules(vary: tuple[str, ...]) -> tuple[Vary, ...]:
+    return tuple(parse_vary(v) for v in vary)
 
 
 def parse_vary(text: str) -> Vary:
@@ -116,9 +122,9 @@ class Campaign:
     overrides: tuple[str, ...] = ()
     chunk_size: int = 500
 
-    def rules(self) -> list[Vary]:
-        """The parsed rules."""
-        return [parse_vary(v) for v in self.vary]
+    def rules(self) -> tuple[Vary, ...]:
+        """The parsed rules (parsed once; a campaign asks for them for every sample)."""
+        return _parse_rules(self.vary)
 
     def vary_keys(self) -> list[str]:
         """The varied scenario paths, in order."""

@@ -5,9 +5,12 @@ from __future__ import annotations
 import math
 from collections.abc import Sequence
 from dataclasses import fields
+from typing import TYPE_CHECKING
 
 from controllers import REGISTRY
-from quadsim.runs import RunOutcome
+
+if TYPE_CHECKING:
+    from quadsim.runs import RunOutcome
 
 _COLUMNS = (
     ("controller", "controller", None),
@@ -23,6 +26,25 @@ _COLUMNS = (
 )
 
 
+def format_metric(value, fmt: str | None, missing: str = "-") -> str:
+    """A metric for a table: ``fmt`` is a format string, ``"deg"`` (rad shown in degrees) or ``"sum"``."""
+    if value is None:
+        return missing
+    if fmt == "deg":
+        return f"{math.degrees(value):.1f}"
+    if fmt == "sum":
+        return f"{sum(value):.0f}"
+    return fmt.format(value) if fmt else str(value)
+
+
+def aligned_table(header: Sequence[str], rows: Sequence[Sequence[str]]) -> str:
+    """Columns padded to their widest cell, a rule under the header."""
+    widths = [max(len(r[i]) for r in [header, *rows]) for i in range(len(header))]
+    lines = ["  ".join(h.ljust(w) for h, w in zip(header, widths)), "  ".join("-" * w for w in widths)]
+    lines += ["  ".join(c.ljust(w) for c, w in zip(r, widths)) for r in rows]
+    return "\n".join(lines)
+
+
 def _cell(outcome: RunOutcome, key: str, fmt: str | None) -> str:
     if key == "controller":
         return outcome.controller
@@ -33,22 +55,13 @@ def _cell(outcome: RunOutcome, key: str, fmt: str | None) -> str:
         if not outcome.expectations:
             return "-"
         return "ok" if not failed else "MISSED " + ", ".join(failed)
-    value = getattr(outcome.metrics, key)
-    if value is None:
-        return "-"
-    if fmt == "deg":
-        return f"{math.degrees(value):.1f}"
-    return fmt.format(value) if fmt else str(value)
+    return format_metric(getattr(outcome.metrics, key), fmt)
 
 
 def outcomes_table(outcomes: Sequence[RunOutcome]) -> str:
     """One row per run: status, accuracy, attitude, observer, chattering, bounds."""
-    header = [c[0] for c in _COLUMNS]
     rows = [[_cell(o, key, fmt) for _, key, fmt in _COLUMNS] for o in outcomes]
-    widths = [max(len(r[i]) for r in [header, *rows]) for i in range(len(header))]
-    lines = ["  ".join(h.ljust(w) for h, w in zip(header, widths))]
-    lines.append("  ".join("-" * w for w in widths))
-    lines += ["  ".join(c.ljust(w) for c, w in zip(r, widths)) for r in rows]
+    lines = [aligned_table([c[0] for c in _COLUMNS], rows)]
     for o in outcomes:
         if o.result.reason:
             lines.append(f"{o.controller}: diverged: {o.result.reason}")
