@@ -43,13 +43,18 @@ def thrust_vector(magnitude: float, roll: float, pitch: float, yaw: float) -> tu
     )
 
 
-def invert_thrust_vector_many(ux: np.ndarray, uy: np.ndarray, uz: np.ndarray, yaw: np.ndarray):
-    """:func:`invert_thrust_vector` over N vehicles (arrays of shape (N,)), in the same order of operations."""
+def invert_thrust_vector_many(ux: np.ndarray, uy: np.ndarray, uz: np.ndarray, yaw: np.ndarray | float):
+    """:func:`invert_thrust_vector` over N vehicles (arrays of shape (N,); ``yaw`` may be one float shared by all),
+    in the same order of operations."""
     magnitude = np.sqrt(ux * ux + uy * uy + uz * uz)
-    sy, cy = np.sin(yaw), np.cos(yaw)
-    safe = np.where(magnitude == 0.0, 1.0, magnitude)
-    ratio = (ux * sy - uy * cy) / safe
+    if isinstance(yaw, float):  # a shared reference: one sine and cosine
+        sy, cy = math.sin(yaw), math.cos(yaw)
+    else:
+        sy, cy = np.sin(yaw), np.cos(yaw)
+    zero = None if magnitude.all() else magnitude == 0.0
+    ratio = (ux * sy - uy * cy) / (magnitude if zero is None else np.where(zero, 1.0, magnitude))
     roll = np.arcsin(np.minimum(np.maximum(ratio, -1.0), 1.0))  # ufuncs: np.clip's wrapper costs more
     pitch = np.arctan2(ux * cy + uy * sy, uz)
-    zero = magnitude == 0.0
+    if zero is None:
+        return magnitude, roll, pitch
     return magnitude, np.where(zero, 0.0, roll), np.where(zero, 0.0, pitch)

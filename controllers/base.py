@@ -141,13 +141,29 @@ class BatchAttitudeCommandStages:
         enabled = np.array([x.observer for x in gains])
         self._observers = BatchDisturbanceObservers(observer_gain, damping_rate, enabled, dt)
         frequency, damping = gain_column(gains, "filter_frequency"), gain_column(gains, "filter_damping")
-        self._filters = (BatchCommandFilter(frequency, damping, dt), BatchCommandFilter(frequency, damping, dt))
+        # One filter over (2, N): roll and pitch, with the same per-vehicle coefficients.
+        self._filter = BatchCommandFilter(frequency, damping, dt)
 
     def reset(self) -> None:
         """Clear observers and filters."""
         self._observers.reset()
-        for f in self._filters:
-            f.reset()
+        self._filter.reset()
+
+    def filter_roll_pitch(self, roll: np.ndarray, pitch: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """The desired roll and pitch (rad, shape (N,)) through the command filter.
+
+        Returns:
+          (angles rad, rates rad/s, mean accelerations rad/s²), each of shape (2, N): roll, pitch.
+        """
+        return self._filter.update(np.array([roll, pitch]))
+
+
+def below(rows: np.ndarray, last: float | np.ndarray, n: int) -> np.ndarray:
+    """Rows (2, N) with one more row below: ``last``, a float for every vehicle or shape (N,); shape (3, N)."""
+    out = np.empty((3, n))
+    out[0:2] = rows
+    out[2] = last
+    return out
 
 
 class ControllerFactory(Protocol):

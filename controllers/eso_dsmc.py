@@ -21,6 +21,7 @@ from controllers.base import (
     AttitudeCommandStages,
     BatchAttitudeCommandStages,
     ControllerOutput,
+    below,
     choice,
     gain_column,
     non_negative,
@@ -176,8 +177,10 @@ class BatchEsoDsmcController(BatchAttitudeCommandStages):
         self._ca = np.array([gain_column(g, "attitude_surface", i) for i in range(3)])
         self._alpha = np.array([gain_column(g, "attitude_alpha", i) for i in range(3)])
         self._beta = np.array([gain_column(g, "attitude_beta", i) for i in range(3)])
-        self._k1 = np.array([gain_column(g, "attitude_k1", i) for i in range(3)])
-        self._k2 = np.array([gain_column(g, "attitude_k2", i) for i in range(3)])
+        # An exponent shared by every channel and vehicle stays a float: NumPy's power has fast paths for
+        # scalars such as 2 (a square, as exact as the scalar law's pow).
+        self._k1 = shared_or_rows(np.array([gain_column(g, "attitude_k1", i) for i in range(3)]))
+        self._k2 = shared_or_rows(np.array([gain_column(g, "attitude_k2", i) for i in range(3)]))
         self._aeps = np.array([gain_column(g, "attitude_epsilon", i) for i in range(3)])
         self._aeta = np.array([gain_column(g, "attitude_eta", i) for i in range(3)])
         self._dual = np.array([x.attitude_reaching_law == "dual-power" for x in g])[None, :]
@@ -206,29 +209,22 @@ class BatchEsoDsmcController(BatchAttitudeCommandStages):
         # Position loop, exponential reaching law (e = p − p_d), all three axes at once.
         position = np.array([state.x, state.y, state.z])
         velocity = np.array([state.vx, state.vy, state.vz])
-        error = position - stack_rows(ref.x, ref.y, ref.z, n)
-        error_rate = velocity - stack_rows(ref.vx, ref.vy, ref.vz, n)
+        error = position - columns(ref.x, ref.y, ref.z)
+        error_rate = velocity - columns(ref.vx, ref.vy, ref.vz)
         c = self._c
         s_p = c * error + error_rate
         sw = switching_many(s_p, self._pslope, self._pslope_sign)
-        u = (
-            -c * error_rate
-            + self._k * velocity
-            + stack_rows(ref.ax, ref.ay, ref.az, n)
-            - self._eps * s_p
-            - self._eta * sw
-        )
+        u = -c * error_rate + self._k * velocity + columns(ref.ax, ref.ay, ref.az) - self._eps * s_p - self._eta * sw
         u, d_position = self._position_observer.compensate_all(velocity, u)
         uz = u[2] + self.params.gravity
-        yaw_d = ref.yaw + np.zeros(n)
-        collective, roll_cmd, pitch_cmd = invert_thrust_vector_many(u[0], u[1], uz, yaw_d)
-        roll_d, droll_d, ddroll_d = self._filters[0].update(roll_cmd)
-        pitch_d, dpitch_d, ddpitch_d = self._filters[1].update(pitch_cmd)
+        collective, roll_cmd, pitch_cmd = invert_thrust_vector_many(u[0], u[1], uz, ref.yaw)
+        filtered, filtered_rate, filtered_acc = self.filter_roll_pitch(roll_cmd, pitch_cmd)
 
-        # Attitude loop (E = Θ_d − Θ), the three channels at once.
-        angle_d = np.array([roll_d, pitch_d, yaw_d])
-        rate_d = np.array([droll_d, dpitch_d, ref.yaw_rate + np.zeros(n)])
-        acc_d = np.array([ddroll_d, ddpitch_d, ref.yaw_acceleration + np.zeros(n)])
+        # Attitude loop (E = Θ_d − Θ), the three channels at once; yaw's desired values are exact.
+        angle_d = below(filtered, ref.yaw, n)
+        rate_d = below(filtered_rate, ref.yaw_rate, n)
+        acc_d = below(filtered_acc, ref.yaw_acceleration, n)
+        yaw_d = angle_d[2]
         angle = np.array([state.roll, state.pitch, state.yaw])
         rate = np.array([state.roll_rate, state.pitch_rate, state.yaw_rate])
         e_rate = rate_d - rate
@@ -240,14 +236,23 @@ class BatchEsoDsmcController(BatchAttitudeCommandStages):
         ua = self._ca * e_rate + self._a * rate + acc_d + reach
         ua, d_hat = self._observers.compensate_all(rate, ua)
         ix, iy, iz = self.params.inertia
-        return ControllerOutput(self.params.mass * collective, ix * ua[0], iy * ua[1], iz * ua[2], roll_d, pitch_d,
-                                yaw_d, d_hat[0], d_hat[1], d_hat[2], s_p[0], s_p[1], s_p[2], s_a[0], s_a[1],
-                                s_a[2], d_position[0], d_position[1], d_position[2])  # fmt: skip
+        return ControllerOutput(self.params.mass * collective, ix * ua[0], iy * ua[1], iz * ua[2], filtered[0],
+                                filtered[1], yaw_d, d_hat[0], d_hat[1], d_hat[2], s_p[0], s_p[1], s_p[2], s_a[0],
+                                s_a[1], s_a[2], d_position[0], d_position[1], d_position[2])  # fmt: skip
 
 
-def stack_rows(a, b, c, n: int) -> np.ndarray:
-    """Three reference components (floats shared by all vehicles, or arrays of shape (N,)) as shape (3, N)."""
-    return np.array([a + np.zeros(n), b + np.zeros(n), c + np.zeros(n)])
+def shared_or_rows(values: np.ndarray) -> float | np.ndarray:
+    """A gain array of shape (3, N) as one float when every entry is the same, else as it is."""
+    first = float(values.flat[0])
+    return first if bool((values == first).all()) else values
+
+
+def columns(a: float | np.ndarray, b: float | np.ndarray, c: float | np.ndarray) -> np.ndarray:
+    """Three reference components as rows: shape (3, 1) for floats shared by every vehicle (they broadcast),
+    (3, N) for arrays of shape (N,)."""
+    if isinstance(a, float):
+        return np.array(((a,), (b,), (c,)))
+    return np.array([a, b, c])
 
 
 EsoDsmcController.Batch = BatchEsoDsmcController  # and its vectorized form

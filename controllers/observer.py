@@ -64,6 +64,9 @@ class BatchDisturbanceObservers:
         self.gain, self.damping_rate, self.enabled, self.dt = gain, damping_rate, enabled, dt
         self.any, self.all = bool(enabled.any()), bool(enabled.all())
         self.mu = np.zeros_like(gain)
+        self._no_estimate = np.full_like(gain, np.nan)  # what a disabled observer returns, every tick
+        self._no_estimate.flags.writeable = False
+        self._dt_gain = dt * gain  # the scalar law's dt·n, which it computes first
 
     def reset(self) -> None:
         self.mu = np.zeros_like(self.gain)
@@ -71,11 +74,11 @@ class BatchDisturbanceObservers:
     def compensate_all(self, rate: np.ndarray, control: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """The three channels at once: ``rate`` and ``control`` have shape (3, N)."""
         if not self.any:
-            return control, np.full_like(control, np.nan)
+            return control, self._no_estimate
         n = self.gain
         d_hat = self.mu + n * rate
         u = control - d_hat
-        self.mu = self.mu + self.dt * n * (self.damping_rate * rate - u - d_hat)
+        self.mu = self.mu + self._dt_gain * (self.damping_rate * rate - u - d_hat)
         if self.all:
             return u, d_hat
         self.mu = np.where(self.enabled, self.mu, 0.0)

@@ -12,6 +12,7 @@ from controllers.base import (
     AttitudeCommandStages,
     BatchAttitudeCommandStages,
     ControllerOutput,
+    below,
     gain_column,
     non_negative,
     positive,
@@ -108,18 +109,18 @@ class BatchPdController(BatchAttitudeCommandStages):
         ux = ref.ax - kp[0] * (state.x - ref.x) - kd[0] * (state.vx - ref.vx)
         uy = ref.ay - kp[1] * (state.y - ref.y) - kd[1] * (state.vy - ref.vy)
         uz = ref.az + self.params.gravity - kp[2] * (state.z - ref.z) - kd[2] * (state.vz - ref.vz)
-        collective, roll_cmd, pitch_cmd = invert_thrust_vector_many(ux, uy, uz, ref.yaw + np.zeros(self.n))
-        roll_d, droll_d, _ = self._filters[0].update(roll_cmd)
-        pitch_d, dpitch_d, _ = self._filters[1].update(pitch_cmd)
-        angle_d = np.array([roll_d, pitch_d, ref.yaw + np.zeros(self.n)])
-        rate_d = np.array([droll_d, dpitch_d, ref.yaw_rate + np.zeros(self.n)])
+        collective, roll_cmd, pitch_cmd = invert_thrust_vector_many(ux, uy, uz, ref.yaw)
+        filtered, filtered_rate, _ = self.filter_roll_pitch(roll_cmd, pitch_cmd)
+        roll_d, pitch_d = filtered
+        angle_d = below(filtered, ref.yaw, self.n)
+        rate_d = below(filtered_rate, ref.yaw_rate, self.n)
         angle = np.array([state.roll, state.pitch, state.yaw])
         rate = np.array([state.roll_rate, state.pitch_rate, state.yaw_rate])
         u, d_hat = self._observers.compensate_all(rate, self._akp * (angle_d - angle) + self._akd * (rate_d - rate))
         ix, iy, iz = self.params.inertia
         nan = np.full(self.n, np.nan)
         return ControllerOutput(self.params.mass * collective, ix * u[0], iy * u[1], iz * u[2], roll_d, pitch_d,
-                                ref.yaw + np.zeros(self.n), *d_hat, *(nan,) * 9)  # fmt: skip
+                                angle_d[2], *d_hat, *(nan,) * 9)  # fmt: skip
 
 
 PdController.Batch = BatchPdController  # and its vectorized form

@@ -91,17 +91,15 @@ def test_rotational_drag_decays_like_minus_c_omega(axis, coefficient, plant):
 
 
 def test_attitude_disturbance_produces_its_angular_acceleration(plant, rng):
-    """At any attitude, d (rad/s², body axes) injected through xfrc_applied gives α_body = d."""
+    """At any attitude, d (rad/s², body axes) injected as the body torque I·d gives α_body = d."""
     for _ in range(5):
         attitude = tuple(rng.uniform(-0.8, 0.8, 3))
         plant.reset([InitialCondition(position=(0, 0, 1), attitude=attitude)])
         d = rng.uniform(-8, 8, 3)
         plant.step(*rotors(0.0), (*d, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0))
         np.testing.assert_allclose(plant.data.qacc[3:6], d, rtol=1e-9, atol=1e-9)
-        torque_world = plant.data.xfrc_applied[1, 3:6]
-        rotation = quat_to_matrix_array(plant.data.qpos[3:7])
-        np.testing.assert_allclose(np.linalg.norm(torque_world), I * np.linalg.norm(d), rtol=1e-9)
-        assert rotation.shape == (3, 3)
+        # The free joint takes the torque in the body frame: I·d as it is, whatever the attitude.
+        np.testing.assert_allclose(plant.data.qfrc_applied[3:6], I * d, rtol=1e-12)
 
 
 def test_force_disturbance_acts_in_world_axes(plant):

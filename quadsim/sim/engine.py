@@ -200,6 +200,7 @@ def simulate(
             changes = _mass_changes(runs, dt, n_ticks)
             starts = sorted(set(range(0, n_ticks, chunk_ticks)) | set(changes))
             mass = [r.simulated.params.mass for r in runs]
+            buffers = None
             for first, stop in zip(starts, [*starts[1:], n_ticks]):
                 for i, delta in changes.get(first, ()):
                     mass[i] += delta
@@ -220,7 +221,8 @@ def simulate(
                     # A diverging vehicle's law may overflow; its record has ended, the others are unaffected.
                     with np.errstate(over="ignore", invalid="ignore", divide="ignore"):
                         chunk, warned, failure = _ticks_many(plant, law, allocator, rotors, times, trajectories,
-                                                             world, effectiveness, n_sub, per_rotor)  # fmt: skip
+                                                             world, effectiveness, n_sub, per_rotor,
+                                                             buffers)  # fmt: skip
                 with np.errstate(over="ignore", invalid="ignore"):
                     chunk.finish(trajectories, world[::n_sub], rotors, lo, hi)
                     if chunk.length:
@@ -244,6 +246,8 @@ def simulate(
                 metrics.add(first, valid, chunk.columns())
                 if keep_record or listener is not None:
                     chunks.append(chunk)
+                elif not one:
+                    buffers = chunk.buffers  # this chunk is scored and dropped: the next one writes over it
                 if listener is not None:
                     listener(_result(chunks[-1:], 0, first, min(first + chunk.length, end_tick[0]), names, dt,
                                      Status.COMPLETED, None, 0.0))  # fmt: skip
@@ -376,8 +380,12 @@ def _ticks_one(plant, law, allocator, rotors, times, trajectory, world, effectiv
     return chunk, stop, failure
 
 
-def _ticks_many(plant, law, allocator, rotors, times, trajectories, world, effectiveness, n_sub, per_rotor):
+def _ticks_many(plant, law, allocator, rotors, times, trajectories, world, effectiveness, n_sub, per_rotor,
+                buffers=None):  # fmt: skip
     """N vehicles: the per-tick path vectorized over vehicles.
+
+    ``buffers`` are the (states, outputs, commands, thrusts) arrays of a chunk whose record is not
+    kept, to be written over (None: new arrays).
 
     Returns:
       the chunk (up to the tick whose update raised, if one did), False, and the exception (or None).
@@ -388,18 +396,26 @@ def _ticks_many(plant, law, allocator, rotors, times, trajectories, world, effec
     references = _reference_rows(trajectories, shared)
     direct = not rotors.lagged and effectiveness is None and not per_rotor  # as in _ticks_one
     healthy = np.ones((n, 4))
+    still = not world.any()  # no disturbance and no wind in this chunk: the plant skips those terms
     # Rows are written field-major, (tick, field, vehicle), as the states and outputs come; one
-    # transpose per chunk is cheaper than one per tick.
-    states = np.empty((t_count, _STATE_WIDTH, n))
-    outputs: np.ndarray | None = None
-    commands = np.empty((t_count, n, 4))
-    thrusts = np.empty((t_count, n, 4))
+    # transpose per chunk is cheaper than one per tick. The plant writes each tick's state straight
+    # into its row.
+    if buffers is None or len(buffers[0]) < t_count:
+        states, commands, thrusts = (
+            np.empty((t_count, _STATE_WIDTH, n)),
+            np.empty((t_count, n, 4)),
+            np.empty((t_count, n, 4)),
+        )
+        outputs: np.ndarray | None = None
+    else:  # the last chunk's arrays, already in memory: no page to fault in
+        states, outputs, commands, thrusts = (b[:t_count] if b is not None else None for b in buffers)
+    read_states, update, step_many = plant.read_states, law.update, plant.step_many
     k = 0
     failure = None
     for j, t in enumerate(times.tolist()):
-        state = plant.read_states()
+        state = read_states(states[j])
         try:
-            out = law.update(t, state, references[j])
+            out = update(t, state, references[j])
         except Exception as exc:  # as in _ticks_one; every vehicle of the batch shares the law
             failure = exc
             break
@@ -407,14 +423,14 @@ def _ticks_many(plant, law, allocator, rotors, times, trajectories, world, effec
             outputs = np.empty((t_count, len(out), n))
         row = outputs[j]
         row[:] = out
-        states[j] = state
         wrench = row[0:4].T  # (N, 4)
-        bad = ~(np.abs(wrench) <= MAX_COMMAND).all(axis=1)
-        if bad.any():  # keep a broken vehicle's NaN out of MuJoCo, which would spread it to every body
+        if not np.abs(row[0:4]).max() <= MAX_COMMAND:  # false for NaN too
+            # Keep a broken vehicle's NaN out of MuJoCo, which would spread it to every body.
+            bad = ~(np.abs(wrench) <= MAX_COMMAND).all(axis=1)
             wrench = np.where(bad[:, None], 0.0, wrench)
         if direct:
             for _ in range(n_sub):
-                plant.step_many(wrench, world[k])
+                step_many(wrench, None if still else world[k])
                 k += 1
             continue
         command = wrench if per_rotor else allocator.allocate_many(wrench[:, 0], wrench[:, 1:4])
@@ -424,9 +440,10 @@ def _ticks_many(plant, law, allocator, rotors, times, trajectories, world, effec
             produced = rotors.step_many(command, eff)
             if sub == 0:
                 thrusts[j] = produced
-            plant.step_many(rotors.wrench_many(produced), world[k])
+            step_many(rotors.wrench_many(produced), None if still else world[k])
             k += 1
     plant.warnings.clear()  # a diverging vehicle's warnings; the limits report it
+    arrays = (states, outputs, commands, thrusts)
     if failure is not None:
         t_count = j
         states, commands, thrusts = states[:t_count], commands[:t_count], thrusts[:t_count]
@@ -440,7 +457,9 @@ def _ticks_many(plant, law, allocator, rotors, times, trajectories, world, effec
         commands = (allocator.matrix @ outputs[:, 0:4, :]).transpose(0, 2, 1)
         thrusts = commands
         achieved = outputs_tnf[:, :, 0:4]
-    return _Chunk(t_count, states.transpose(0, 2, 1), outputs_tnf, commands, thrusts, achieved), False, failure
+    chunk = _Chunk(t_count, states.transpose(0, 2, 1), outputs_tnf, commands, thrusts, achieved)
+    chunk.buffers = arrays
+    return chunk, False, failure
 
 
 class _Repeat:
@@ -539,6 +558,7 @@ class _Chunk:
         self.states, self.outputs, self.rotor_command, self.rotor_thrust = states, outputs, commands, thrusts
         self._achieved = achieved  # the wrench the plant was given, when it is not the rotors' mixing
         self.measured = states  # what the controller saw (the true states without sensing)
+        self.buffers: tuple | None = None  # the arrays the vectorized loop wrote, to be reused
 
     def finish(self, trajectories, world, rotors, lo, hi) -> None:
         """Derive errors, tilt, wrenches and saturation (arrays of shape (T, N, ...))."""

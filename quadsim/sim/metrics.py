@@ -214,14 +214,16 @@ class MetricsAccumulator:
         t_count = len(error)
         if t_count == 0:
             return
+        # While every vehicle flies the whole chunk (the common case) the masks select everything.
+        whole = bool(valid.all())
         time = (first_tick + np.arange(t_count)) * self.dt
-        self.ticks += valid.sum(axis=0)
-        outside = valid & ~(error <= self.config.settle_band)
+        self.ticks += t_count if whole else valid.sum(axis=0)
+        outside = ~(error <= self.config.settle_band) if whole else valid & ~(error <= self.config.settle_band)
         has_outside = outside.any(axis=0)
         last = t_count - 1 - np.argmax(outside[::-1], axis=0)
         self.last_outside = np.where(has_outside, first_tick + last, self.last_outside)
-        tilt = np.arccos(np.minimum(np.maximum(cos_tilt, -1.0), 1.0))
-        self.tilt_max = np.maximum(self.tilt_max, np.where(valid, tilt, -np.inf).max(axis=0))
+        tilt_max = (cos_tilt if whole else np.where(valid, cos_tilt, np.inf)).min(axis=0)  # tilt grows as cos falls
+        self.tilt_max = np.maximum(self.tilt_max, np.arccos(np.minimum(np.maximum(tilt_max, -1.0), 1.0)))
         thrust, moment = command[:, :, 0], command[:, :, 1:4]
         # A record never resumes after it ends, so a valid tick's predecessor is valid too.
         if self._previous is not None:
@@ -230,11 +232,15 @@ class MetricsAccumulator:
             step_valid = valid
         else:
             step_valid = valid[1:]
-        self.thrust_tv += np.where(step_valid, np.abs(np.diff(thrust, axis=0)), 0.0).sum(axis=0)
-        self.moment_tv += np.where(step_valid[:, :, None], np.abs(np.diff(moment, axis=0)), 0.0).sum(axis=0)
+        thrust_steps, moment_steps = np.abs(np.diff(thrust, axis=0)), np.abs(np.diff(moment, axis=0))
+        if not whole:
+            thrust_steps = np.where(step_valid, thrust_steps, 0.0)
+            moment_steps = np.where(step_valid[:, :, None], moment_steps, 0.0)
+        self.thrust_tv += thrust_steps.sum(axis=0)
+        self.moment_tv += moment_steps.sum(axis=0)
         self._previous = (command[-1, :, 0].copy(), command[-1, :, 1:4].copy())
-        self.saturated += (saturated & valid).sum(axis=0)
-        w = valid.astype(float)
+        self.saturated += (saturated if whole else saturated & valid).sum(axis=0)
+        w = 1.0 if whole else valid.astype(float)
         self.thrust_effort += (w * command[:, :, 0] ** 2).sum(axis=0) * self.dt
         self.moment_effort += (w * (command[:, :, 1:4] ** 2).sum(axis=2)).sum(axis=0) * self.dt
         # Momentum theory: a rotor's ideal induced power is f^1.5/√(2ρA); the sum of f^1.5 is its proxy.
@@ -244,11 +250,15 @@ class MetricsAccumulator:
             norms = np.stack([(e[:, :, 3 * k : 3 * k + 3] ** 2).sum(axis=2) for k in range(4)], axis=2)
             self.estimate2 += np.where(valid[:, :, None], norms, 0.0).sum(axis=0)
         self._step_response(first_tick, valid, c.error, time)
-        window = valid & (time >= self.config.transient)[:, None]
-        if not window.any():
+        in_window = time >= self.config.transient
+        if not in_window.any():
             return
-        ww = window.astype(float)
-        self.count += ww.sum(axis=0)
+        if whole and in_window.all():
+            window, ww = valid, 1.0
+        else:
+            window = valid & in_window[:, None]
+            ww = window.astype(float)
+        self.count += window.sum(axis=0)
         self.error2 += (ww * error * error).sum(axis=0)
         self.error_max = np.maximum(self.error_max, np.where(window, error, -np.inf).max(axis=0))
         self.yaw2 += (ww * yaw_error * yaw_error).sum(axis=0)
@@ -358,8 +368,11 @@ def power_shares_above(signal: np.ndarray, dt: float, cutoff: float) -> list[flo
     if n < 16:
         return [None] * k
     finite = np.isfinite(signal).all(axis=(0, 2))
-    x = np.where(finite[None, :, None], signal, 0.0)
-    spectrum = np.abs(np.fft.rfft(x - x.mean(axis=0), axis=0)) ** 2  # (f, k, 3)
+    x = signal if finite.all() else np.where(finite[None, :, None], signal, 0.0)
+    # The mean removed is the zero-frequency bin set to 0: the rest of the spectrum does not change.
+    transform = np.fft.rfft(x, axis=0)  # (f, k, 3)
+    transform[0] = 0.0
+    spectrum = transform.real**2 + transform.imag**2
     frequency = np.fft.rfftfreq(n, dt)
     total = spectrum.sum(axis=(0, 2))
     high = spectrum[frequency > cutoff].sum(axis=(0, 2))

@@ -6,7 +6,7 @@ site, gear, ``ctrlrange`` and ``dynprm`` are the rotor table. The MJCF flies on 
 (its viewer, its hover keyframe); :func:`load_vehicle` reads it once, and :func:`build_model`
 turns one or N (possibly overridden) vehicles into one MuJoCo model of N free bodies. quadsim's
 rotor stage and plant then apply the rotors' wrench and the drag themselves, through
-``xfrc_applied``: a site actuator per rotor would make a model of N vehicles cost O(N²) per step
+``qfrc_applied``: a site actuator per rotor would make a model of N vehicles cost O(N²) per step
 (each site Jacobian spans the whole model), and joint actuators for the drag cost half the step.
 ``tests/test_rotors.py`` pins the two to the MJCF's own actuators stepped by MuJoCo.
 """
@@ -189,7 +189,7 @@ def build_model(vehicles: list[VehicleParams], timestep: float, integrator: int)
     """One MuJoCo model of N free rigid bodies, contacts off: the vehicles' mass and inertia.
 
     Vehicle i is body i + 1 with free joint i. Everything that pushes on it (rotor wrench, drag,
-    disturbances) is written by the plant into ``xfrc_applied``. MuJoCo's automatic reset on an
+    disturbances) is written by the plant into ``qfrc_applied``. MuJoCo's automatic reset on an
     unstable state is off, so a diverging vehicle is reported by quadsim, not reset.
 
     Args:
@@ -204,7 +204,12 @@ def build_model(vehicles: list[VehicleParams], timestep: float, integrator: int)
     spec.option.timestep = timestep
     spec.option.integrator = integrator
     spec.option.gravity = [0.0, 0.0, -vehicles[0].gravity]
-    spec.option.disableflags |= mujoco.mjtDisableBit.mjDSBL_CONTACT | mujoco.mjtDisableBit.mjDSBL_AUTORESET
+    off = mujoco.mjtDisableBit
+    # Contacts and the auto-reset off; the model has no constraints, actuators, sensors,
+    # springs or dampers, and skipping those stages takes 10–20 % off every step.
+    for stage in (off.mjDSBL_CONTACT, off.mjDSBL_AUTORESET, off.mjDSBL_CONSTRAINT, off.mjDSBL_ACTUATION,
+                  off.mjDSBL_SENSOR, off.mjDSBL_SPRING, off.mjDSBL_DAMPER):  # fmt: skip
+        spec.option.disableflags |= stage
     for i, p in enumerate(vehicles):
         if p.gravity != vehicles[0].gravity:
             raise AssetError("vehicles of one batch must share gravity")

@@ -5,8 +5,10 @@ Both take the body wrench the rotors make (collective thrust along body z and bo
 world is the disturbance, the paper's angular acceleration on the roll, pitch and yaw channels (the
 plant applies the body moment I·d with the *simulated* inertia) plus a world-frame force, and the
 wind, which acts through the drag on the airspeed v − w. The MuJoCo plant writes the sum into
-``xfrc_applied`` (world frame, at the centre of mass) on every step, since MuJoCo keeps that buffer
-until it is overwritten.
+``qfrc_applied`` on every step, since MuJoCo keeps that buffer until it is overwritten: a free
+joint's first three entries are a world-frame force at the body origin (here the centre of mass)
+and its last three a torque in the body frame, so that the body moments go in as they are and
+only the thrust needs the attitude.
 
 Each plant has a scalar form of its per-step methods for one vehicle (``read_state``, ``step``,
 plain floats: NumPy's per-call cost would dominate a 2 µs step) and a vectorized form for many
@@ -28,6 +30,7 @@ from quadsim.types import InitialCondition, VehicleParams, VehicleState
 from quadsim.vehicle.model import build_model
 
 _new_tuple = tuple.__new__
+_STATE_WIDTH = len(VehicleState._fields)
 TWO_PI = 2.0 * math.pi
 
 
@@ -45,16 +48,17 @@ class Plant(Protocol):
     def read_state(self) -> VehicleState:
         """The state of vehicle 0 as floats (one-vehicle plants)."""
 
-    def read_states(self) -> VehicleState:
-        """Every vehicle's state; the fields are arrays of shape (N,)."""
+    def read_states(self, out: np.ndarray | None = None) -> VehicleState:
+        """Every vehicle's state; the fields are arrays of shape (N,), the rows of ``out`` (19, N) if given."""
 
     def step(self, thrust: float, mx: float, my: float, mz: float, world: Sequence[float]) -> None:
         """One physics step of vehicle 0 under the rotors' wrench (thrust along body z, N; body moments,
         N·m) and the world (9 values: disturbance roll, pitch, yaw rad/s² about body axes; force x, y, z
         N in world axes; wind x, y, z m/s in world axes)."""
 
-    def step_many(self, wrench: np.ndarray, world: np.ndarray) -> None:
-        """One physics step of every vehicle: wrench (N, 4) N and N·m, world (N, 9) as in :meth:`step`."""
+    def step_many(self, wrench: np.ndarray, world: np.ndarray | None) -> None:
+        """One physics step of every vehicle: wrench (N, 4) N and N·m, world (N, 9) as in :meth:`step`
+        (None: no disturbance and still air)."""
 
     def hold(self, vehicles: np.ndarray) -> None:
         """Freeze the vehicles of a boolean mask (N,) so that they cannot disturb the others."""
@@ -103,12 +107,17 @@ class MujocoPlant:
                        *self.params[0].parasitic_drag)  # fmt: skip
         self._qpos = self.data.qpos.reshape(n, 7)
         self._qvel = self.data.qvel.reshape(n, 6)
-        self._xfrc = self.data.xfrc_applied[1:]
+        self._qfrc = self.data.qfrc_applied.reshape(n, 6)
+        # Rows of the vectorized step, views taken once (qpos and qvel never move).
+        self._quat_rows = self._qpos[:, 3:7].T
+        self._velocity = self._qvel[:, 0:3]
+        self._omega = self._qvel[:, 3:6]
+        self._scratch = np.empty((8, n))
         # Views of vehicle 0, taken once: every attribute access on MjData builds a new array.
         self._q0 = self.data.qpos[0:7]
         self._v0 = self.data.qvel[0:6]
         self._quat0 = self._q0[3:7]
-        self._xfrc0 = self.data.xfrc_applied[1]
+        self._qfrc0 = self.data.qfrc_applied[0:6]
         self._yaw = np.zeros(n)
         self._yaw0 = 0.0
         self.warnings: list[str] = []
@@ -156,67 +165,100 @@ class MujocoPlant:
         ix, iy, iz = self._inertia0
         kx, ky, kz, cx, cy, cz, qx, qy, qz = self._drag0
         vx, vy, vz, wx, wy, wz = self._v0.tolist()
-        # Body moment: rotors + I·d − c·ω (the MJCF's rotational drag, on body rates).
-        tx = mx + ix * roll_acc - cx * wx
-        ty = my + iy * pitch_acc - cy * wy
-        tz = mz + iz * yaw_acc - cz * wz
-        # World force besides thrust: the disturbance, and drag on the airspeed v − w: −K·(v − w), the
-        # MJCF's linear drag, and −D·|v − w|·(v − w) per axis, the parasitic drag.
-        ax, ay, az = vx - air_x, vy - air_y, vz - air_z
-        force_x -= (kx + qx * abs(ax)) * ax
-        force_y -= (ky + qy * abs(ay)) * ay
-        force_z -= (kz + qz * abs(az)) * az
         w, x, y, z = self._quat0.tolist()
-        # World = R(q)·body, R written out for a unit quaternion; thrust is R's third column.
-        r02, r12, r22 = 2 * (x * z + w * y), 2 * (y * z - w * x), 1 - 2 * (x * x + y * y)
-        xfrc = self._xfrc0
-        xfrc[0] = r02 * thrust + force_x
-        xfrc[1] = r12 * thrust + force_y
-        xfrc[2] = r22 * thrust + force_z
-        xfrc[3] = (1 - 2 * (y * y + z * z)) * tx + 2 * (x * y - w * z) * ty + r02 * tz
-        xfrc[4] = 2 * (x * y + w * z) * tx + (1 - 2 * (x * x + z * z)) * ty + r12 * tz
-        xfrc[5] = 2 * (x * z - w * y) * tx + 2 * (y * z + w * x) * ty + r22 * tz
+        # World force besides thrust: the disturbance, and drag on the airspeed v − w: −K·(v − w), the
+        # MJCF's linear drag, and −D·|v − w|·(v − w) per axis, the parasitic drag. Thrust is along
+        # body z, the third column of R(q) written out for a unit quaternion.
+        ax, ay, az = vx - air_x, vy - air_y, vz - air_z
+        qfrc = self._qfrc0
+        # (The vectorized step's order of operations, so that the two agree to the last bit.)
+        qfrc[0] = force_x - (kx + qx * abs(ax)) * ax + 2 * (x * z + w * y) * thrust
+        qfrc[1] = force_y - (ky + qy * abs(ay)) * ay + 2 * (y * z - w * x) * thrust
+        qfrc[2] = force_z - (kz + qz * abs(az)) * az + (1 - 2 * (x * x + y * y)) * thrust
+        # Body moment: rotors − c·ω (the MJCF's rotational drag, on body rates) + I·d, in the body frame.
+        qfrc[3] = mx - cx * wx + ix * roll_acc
+        qfrc[4] = my - cy * wy + iy * pitch_acc
+        qfrc[5] = mz - cz * wz + iz * yaw_acc
         self._mj_step(self.model, self.data)
 
     # -- N vehicles -----------------------------------------------------------------------
-    def read_states(self) -> VehicleState:
-        """Every vehicle's state; fields of shape (N,), the formulas of :mod:`quadsim.rotations`."""
-        x, y, z, qw, qx, qy, qz = self._qpos.T.copy()
-        vx, vy, vz, wx, wy, wz = self._qvel.T.copy()
-        roll = np.arctan2(2.0 * (qw * qx + qy * qz), 1.0 - 2.0 * (qx * qx + qy * qy))
-        pitch = np.arcsin(np.minimum(np.maximum(2.0 * (qw * qy - qz * qx), -1.0), 1.0))
-        yaw = np.arctan2(2.0 * (qw * qz + qx * qy), 1.0 - 2.0 * (qy * qy + qz * qz))
-        yaw = self._yaw = np.where(yaw == yaw, yaw - TWO_PI * np.round((yaw - self._yaw) / TWO_PI), yaw)
-        sr, cr = np.sin(roll), np.cos(roll)
-        cp = np.cos(pitch)
-        tp = np.sin(pitch) / cp
-        roll_rate = wx + (sr * wy + cr * wz) * tp
-        pitch_rate = cr * wy - sr * wz
-        yaw_rate = (sr * wy + cr * wz) / cp
-        return VehicleState(x, y, z, vx, vy, vz, qw, qx, qy, qz, wx, wy, wz, roll, pitch, yaw,
-                            roll_rate, pitch_rate, yaw_rate)  # fmt: skip
+    def read_states(self, out: np.ndarray | None = None) -> VehicleState:
+        """Every vehicle's state; fields of shape (N,), the formulas of :mod:`quadsim.rotations`.
 
-    def step_many(self, wrench: np.ndarray, world: np.ndarray) -> None:
-        """One physics step of every vehicle (shapes in :class:`Plant`)."""
-        w, x, y, z = self._qpos[:, 3:7].T
+        Args:
+          out: where to write it, shape (19, N) in the fields' order (the engine passes its record's
+            row, so that reading the state is recording it); None for a new array.
+
+        Returns:
+          the state, whose fields are the rows of ``out``.
+        """
+        if out is None:
+            out = np.empty((_STATE_WIDTH, self.n))
+        qpos, qvel = self._qpos, self._qvel
+        out[0:3] = qpos[:, 0:3].T
+        out[3:6] = qvel[:, 0:3].T
+        out[6:10] = qpos[:, 3:7].T
+        out[10:13] = qvel[:, 3:6].T
+        qw, qx, qy, qz, wx, wy, wz, roll, pitch, yaw, roll_rate, pitch_rate, yaw_rate = out[6:]
+        a, b, c, sr, cr, cp = self._scratch[0:6]
+        mul, add, sub = np.multiply, np.add, np.subtract
+        # roll = atan2(2(w·x + y·z), 1 − 2(x² + y²))
+        add(mul(qw, qx, out=a), mul(qy, qz, out=b), out=a)
+        add(mul(qx, qx, out=b), mul(qy, qy, out=c), out=b)
+        np.arctan2(mul(a, 2.0, out=a), sub(1.0, mul(b, 2.0, out=b), out=b), out=roll)
+        # pitch = asin(clip(2(w·y − z·x), −1, 1)), clipped by ufuncs (np.clip's wrapper costs more)
+        sub(mul(qw, qy, out=a), mul(qz, qx, out=b), out=a)
+        np.arcsin(np.minimum(np.maximum(mul(a, 2.0, out=a), -1.0, out=a), 1.0, out=a), out=pitch)
+        # yaw = atan2(2(w·z + x·y), 1 − 2(y² + z²)), unwrapped against the last tick's
+        add(mul(qw, qz, out=a), mul(qx, qy, out=b), out=a)
+        add(mul(qy, qy, out=b), mul(qz, qz, out=c), out=b)
+        np.arctan2(mul(a, 2.0, out=a), sub(1.0, mul(b, 2.0, out=b), out=b), out=yaw)
+        previous = self._yaw
+        np.round(np.divide(sub(yaw, previous, out=a), TWO_PI, out=a), out=a)
+        sub(yaw, mul(a, TWO_PI, out=a), out=yaw)  # a non-finite yaw stays non-finite
+        previous[:] = yaw
+        # Euler rates from body rates: φ̇ = p + (q·sφ + r·cφ)·tθ, θ̇ = q·cφ − r·sφ, ψ̇ = (q·sφ + r·cφ)/cθ
+        np.sin(roll, out=sr)
+        np.cos(roll, out=cr)
+        np.cos(pitch, out=cp)
+        add(mul(sr, wy, out=a), mul(cr, wz, out=b), out=a)
+        np.divide(np.sin(pitch, out=c), cp, out=c)
+        add(wx, mul(a, c, out=c), out=roll_rate)
+        np.divide(a, cp, out=yaw_rate)
+        sub(mul(cr, wy, out=b), mul(sr, wz, out=c), out=pitch_rate)
+        return _new_tuple(VehicleState, out)
+
+    def step_many(self, wrench: np.ndarray, world: np.ndarray | None) -> None:
+        """One physics step of every vehicle (shapes in :class:`Plant`; ``world`` None: a still world)."""
+        w, x, y, z = self._quat_rows
         thrust = wrench[:, 0]
-        velocity = self._qvel
-        tx, ty, tz = (wrench[:, 1:4] + self._inertia * world[:, 0:3] - self._k_rot * velocity[:, 3:6]).T
-        airspeed = velocity[:, 0:3] - world[:, 6:9]
-        drag = self._k_lin + self._k_quad * np.abs(airspeed) if self._quadratic else self._k_lin
-        force = world[:, 3:6] - drag * airspeed
-        xx, yy, zz, xy, xz, yz, wx, wy, wz = x * x, y * y, z * z, x * y, x * z, y * z, w * x, w * y, w * z
-        r00, r01, r02 = 1 - 2 * (yy + zz), 2 * (xy - wz), 2 * (xz + wy)
-        r10, r11, r12 = 2 * (xy + wz), 1 - 2 * (xx + zz), 2 * (yz - wx)
-        r20, r21, r22 = 2 * (xz - wy), 2 * (yz + wx), 1 - 2 * (xx + yy)
-        xfrc = self._xfrc
-        xfrc[:, 0] = r02 * thrust + force[:, 0]
-        xfrc[:, 1] = r12 * thrust + force[:, 1]
-        xfrc[:, 2] = r22 * thrust + force[:, 2]
-        xfrc[:, 3] = r00 * tx + r01 * ty + r02 * tz
-        xfrc[:, 4] = r10 * tx + r11 * ty + r12 * tz
-        xfrc[:, 5] = r20 * tx + r21 * ty + r22 * tz
-        mujoco.mj_step(self.model, self.data)
+        a, b = self._scratch[6:8]
+        mul, add, sub = np.multiply, np.add, np.subtract
+        qfrc = self._qfrc
+        force, torque = qfrc[:, 0:3], qfrc[:, 3:6]
+        # Drag on the airspeed v − w (−K·a, and −D·|a|·a per axis when the vehicle has parasitic drag).
+        airspeed = self._velocity if world is None else sub(self._velocity, world[:, 6:9])
+        if self._quadratic:
+            mul(add(self._k_lin, mul(self._k_quad, np.abs(airspeed)), out=force), airspeed, out=force)
+        else:
+            mul(self._k_lin, airspeed, out=force)
+        if world is None:
+            np.negative(force, out=force)
+        else:
+            sub(world[:, 3:6], force, out=force)
+        # Thrust along body z: the third column of R(q), (2(xz + wy), 2(yz − wx), 1 − 2(x² + y²)).
+        fx, fy, fz = force.T
+        add(mul(x, z, out=a), mul(w, y, out=b), out=a)
+        add(fx, mul(mul(a, 2.0, out=a), thrust, out=a), out=fx)
+        sub(mul(y, z, out=a), mul(w, x, out=b), out=a)
+        add(fy, mul(mul(a, 2.0, out=a), thrust, out=a), out=fy)
+        add(mul(x, x, out=a), mul(y, y, out=b), out=a)
+        add(fz, mul(sub(1.0, mul(a, 2.0, out=a), out=a), thrust, out=a), out=fz)
+        # Body moment: rotors + I·d − c·ω, in the body frame as a free joint takes it.
+        sub(wrench[:, 1:4], mul(self._k_rot, self._omega, out=torque), out=torque)
+        if world is not None:
+            add(torque, mul(self._inertia, world[:, 0:3]), out=torque)
+        self._mj_step(self.model, self.data)
 
     def hold(self, vehicles: np.ndarray) -> None:
         """Freeze the masked vehicles at the origin, at rest, level (their record has ended)."""
@@ -279,8 +321,12 @@ class IdealPlant:
             self._x[i, 9:12] = body_rates_to_euler_rates(roll, pitch, *ic.angular_velocity)
         self._frozen[:] = False
 
-    def read_states(self) -> VehicleState:
-        """Every vehicle's state; the quaternion and body rates follow from the Euler angles."""
+    def read_states(self, out: np.ndarray | None = None) -> VehicleState:
+        """Every vehicle's state; the quaternion and body rates follow from the Euler angles.
+
+        Args:
+          out: where to write it, shape (19, N) (as :meth:`MujocoPlant.read_states`), or None.
+        """
         x, y, z, vx, vy, vz, roll, pitch, yaw, droll, dpitch, dyaw = self._x.T.copy()
         cr, sr = np.cos(roll / 2), np.sin(roll / 2)
         cp, sp = np.cos(pitch / 2), np.sin(pitch / 2)
@@ -291,7 +337,11 @@ class IdealPlant:
         wx = droll - s_p * dyaw
         wy = c_r * dpitch + s_r * c_p * dyaw
         wz = -s_r * dpitch + c_r * c_p * dyaw
-        return VehicleState(x, y, z, vx, vy, vz, qw, qx, qy, qz, wx, wy, wz, roll, pitch, yaw, droll, dpitch, dyaw)
+        state = VehicleState(x, y, z, vx, vy, vz, qw, qx, qy, qz, wx, wy, wz, roll, pitch, yaw, droll, dpitch, dyaw)
+        if out is None:
+            return state
+        out[:] = state
+        return _new_tuple(VehicleState, out)
 
     def read_state(self) -> VehicleState:
         """Vehicle 0's state as floats."""
@@ -312,10 +362,12 @@ class IdealPlant:
         alpha = self._moment / self._inertia - self._k_rot * x[:, 9:12] + angular
         return np.concatenate([x[:, 3:6], acc, x[:, 9:12], alpha], axis=1)
 
-    def step_many(self, wrench: np.ndarray, world: np.ndarray) -> None:
-        """One RK4 step of every vehicle (shapes in :class:`Plant`)."""
+    def step_many(self, wrench: np.ndarray, world: np.ndarray | None) -> None:
+        """One RK4 step of every vehicle (shapes in :class:`Plant`; ``world`` None: a still world)."""
         self._thrust = wrench[:, 0]
         self._moment = wrench[:, 1:4]
+        if world is None:
+            world = np.zeros((self.n, 9))
         angular, force, air = world[:, 0:3], world[:, 3:6], world[:, 6:9]
         h, x = self.timestep, self._x
         k1 = self._derivative(x, angular, force, air)
