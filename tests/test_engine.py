@@ -36,6 +36,12 @@ SAMPLES = [
 ]
 
 
+# Motion capture at 100 Hz, 4 ticks late, an IMU with bias walk: the controllers see estimates.
+SENSORS = ["sensors.position_noise=0.003", "sensors.attitude_noise=0.004", "sensors.gyro_noise=0.01",
+           "sensors.gyro_bias_walk=0.002", "sensors.accelerometer_noise=0.05", "sensors.mocap_rate=100",
+           "sensors.latency=4"]  # fmt: skip
+
+
 def _assert_same(batch, single, label, metrics=METRICS):
     assert batch.status is single.result.status, label
     assert batch.reason == single.result.reason, label
@@ -46,6 +52,8 @@ def _assert_same(batch, single, label, metrics=METRICS):
         assert (a is None) == (b is None), (label, name)
         if b is not None:
             assert a == pytest.approx(b, rel=TOL, abs=TOL), (label, name)
+    # What the controllers saw against the truth: position, velocity, attitude, body rates.
+    assert got.estimation_error == pytest.approx(want.estimation_error, rel=TOL, abs=TOL), label
 
 
 @pytest.mark.parametrize("controller", sorted(REGISTRY))
@@ -62,8 +70,10 @@ def _assert_same(batch, single, label, metrics=METRICS):
             "fault=[{rotor=2, start=1.0, effectiveness=0.6, ramp=0.2}]",
         ],
         ["duration=2", "control_period=0.004", "timestep=0.002"],
+        ["duration=1.5", *SENSORS, "estimator=kalman"],
+        ["duration=1.5", *SENSORS, "sensors.latency=0", "sensors.mocap_rate=250"],
     ],
-    ids=["mujoco", "ideal-plant", "motors-fault", "slow-control"],
+    ids=["mujoco", "ideal-plant", "motors-fault", "slow-control", "sensed-kalman", "sensed-none"],
 )
 def test_campaign_rows_equal_single_runs(controller, common):
     scenarios = [load_scenario("paper_table2", [*common, *sample]) for sample in SAMPLES]

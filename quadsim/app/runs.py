@@ -17,7 +17,7 @@ import numpy as np
 from controllers import make_batch_controller, make_controller, plugins
 from quadsim.config.scenario import Scenario, scenario_label
 from quadsim.errors import ConfigError, ControllerError, QuadsimError
-from quadsim.sim.engine import EngineConfig, VehicleOutcome, VehicleRun, simulate
+from quadsim.sim.engine import EngineConfig, VehicleOutcome, VehicleRun, sensing_key, simulate
 from quadsim.sim.metrics import ExpectationResult, Metrics, MetricsAccumulator, check_expectations
 from quadsim.sim.results import RunRecord, SimResult, Status
 from quadsim.vehicle.model import load_vehicle
@@ -187,8 +187,9 @@ def fly_scenarios(scenarios: Sequence[Scenario], controller: str,
                   progress: Callable[[int], None] | None = None) -> list[VehicleOutcome]:  # fmt: skip
     """Fly one controller on many scenarios (a campaign's samples) without keeping records.
 
-    Scenarios that share the engine settings and rotor geometry fly together as one batch of N
-    vehicles when the controller has a vectorized form; the rest fly one at a time. Either way it
+    Scenarios that share the engine settings, the rotor geometry and how they are sensed (estimator,
+    latency, mocap rate) fly together as one batch of N vehicles when the controller has a
+    vectorized form; the rest fly one at a time. Either way it
     is the engine of :func:`run_scenario`, so each outcome equals that of a single run.
 
     Args:
@@ -205,15 +206,14 @@ def fly_scenarios(scenarios: Sequence[Scenario], controller: str,
     groups: dict[tuple, list[int]] = {}
     for i, (config, run) in enumerate(inputs):
         key = (config, run.simulated.rotors.position.tobytes(), run.simulated.rotors.torque_ratio.tobytes(),
-               run.simulated.params.gravity, run.simulated.integrator)  # fmt: skip
+               run.simulated.params.gravity, run.simulated.integrator, sensing_key(run))  # fmt: skip
         groups.setdefault(key, []).append(i)
     for members in groups.values():
         config = inputs[members[0]][0]
         runs = [inputs[i][1] for i in members]
         gains = [scenarios[i].controller(controller).gains for i in members]
         names = (scenarios[members[0]].name, controller)
-        sensed = any(not r.sensors.perfect or r.estimator != "none" for r in runs)
-        if spec.batch_factory is not None and len(members) > 1 and not sensed:
+        if spec.batch_factory is not None and len(members) > 1:
             try:
                 law = build_controller(controller, gains, runs[0].nominal.params, config.control_period, batch=True)
             except ControllerError as exc:

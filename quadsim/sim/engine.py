@@ -175,13 +175,12 @@ def simulate(
     chunks: list[_Chunk] = []
     one = n == 1
     winds = [WindField(r.wind, config.timestep) for r in runs]  # stateful (turbulence): one per vehicle and run
-    sensed = [not r.sensors.perfect or r.estimator != "none" for r in runs]
-    if any(sensed) and not one:
-        raise ValueError("the vectorized engine has no sensing stage yet: fly vehicles with [sensors] or an "
-                         "estimator one at a time")  # fmt: skip
-    sensing = SensingStage(runs[0].sensors, runs[0].estimator, dt, runs[0].simulated.params.gravity) \
-        if sensed[0] else None  # fmt: skip
-    noise_rng = np.random.default_rng([runs[0].seed, 2000])
+    if len({sensing_key(r) for r in runs}) > 1:
+        raise ValueError("the vehicles of one batch must share whether they are sensed, the estimator, the sensors' "
+                         "latency and the mocap rate (quadsim.app.runs.fly_scenarios groups them so)")  # fmt: skip
+    sensing = SensingStage([r.sensors for r in runs], runs[0].estimator, dt, runs[0].simulated.params.gravity) \
+        if sensing_key(runs[0]) is not None else None  # fmt: skip
+    noise_rngs = [np.random.default_rng([r.seed, 2000]) for r in runs]  # each vehicle its own stream, as alone
     with plant:
         plant.reset([r.initial for r in runs])
         # Motors start spun up to hold the vehicle's weight, as at the start of a flight.
@@ -190,7 +189,7 @@ def simulate(
                                for r, l, h in zip(runs, lo, hi)]))  # fmt: skip
         law.reset()
         if sensing is not None:
-            sensing.reset(plant.read_state())
+            sensing.reset(plant.read_states())
         collecting = gc.isenabled()
         gc.disable()  # the loop makes no reference cycles; the collector would rescan the record
         try:
@@ -211,8 +210,11 @@ def simulate(
                 trajectories = _sample_references(runs, times)
                 world = _sample_world(runs, winds, physics_times)
                 effectiveness = _sample_faults(runs, physics_times)
+                noise = None
+                if sensing is not None:
+                    blocks = [draw_block(g, r.sensors, len(ticks), dt) for g, r in zip(noise_rngs, runs)]
+                    noise = blocks[0] if one else np.stack(blocks, axis=1)  # (T, 15) or (T, N, 15)
                 if one:
-                    noise = draw_block(noise_rng, runs[0].sensors, len(ticks), dt) if sensing else None
                     chunk, warned, failure = _ticks_one(
                         plant, law, allocator, rotors, times, trajectories[0], world, effectiveness, n_sub, sensing,
                         noise, per_rotor,
@@ -221,7 +223,7 @@ def simulate(
                     # A diverging vehicle's law may overflow; its record has ended, the others are unaffected.
                     with np.errstate(over="ignore", invalid="ignore", divide="ignore"):
                         chunk, warned, failure = _ticks_many(plant, law, allocator, rotors, times, trajectories,
-                                                             world, effectiveness, n_sub, per_rotor,
+                                                             world, effectiveness, n_sub, sensing, noise, per_rotor,
                                                              buffers)  # fmt: skip
                 with np.errstate(over="ignore", invalid="ignore"):
                     chunk.finish(trajectories, world[::n_sub], rotors, lo, hi)
@@ -276,6 +278,13 @@ def simulate(
         result = _result(chunks, i, 0, int(end_tick[i]), names, dt, status, reason, end_time) if keep_record else None
         outcomes.append(VehicleOutcome(status, reason, end_time, metrics.metrics(i, completed), result))
     return outcomes
+
+
+def sensing_key(run: VehicleRun) -> tuple | None:
+    """What the vehicles of one batch must share about sensing (None: the controller sees the truth)."""
+    if run.sensors.perfect and run.estimator == "none":
+        return None
+    return (run.estimator, run.sensors.latency, run.sensors.mocap_rate)
 
 
 def _failure_reason(who: str, failure: BaseException) -> str:
@@ -380,12 +389,13 @@ def _ticks_one(plant, law, allocator, rotors, times, trajectory, world, effectiv
     return chunk, stop, failure
 
 
-def _ticks_many(plant, law, allocator, rotors, times, trajectories, world, effectiveness, n_sub, per_rotor,
-                buffers=None):  # fmt: skip
+def _ticks_many(plant, law, allocator, rotors, times, trajectories, world, effectiveness, n_sub, sensing, noise,
+                per_rotor, buffers=None):  # fmt: skip
     """N vehicles: the per-tick path vectorized over vehicles.
 
-    ``buffers`` are the (states, outputs, commands, thrusts) arrays of a chunk whose record is not
-    kept, to be written over (None: new arrays).
+    With a sensing stage the controllers see its estimates (``noise`` of shape (T, N, 15)), and both
+    they and the truth are recorded. ``buffers`` are the (states, outputs, commands, thrusts,
+    measured) arrays of a chunk whose record is not kept, to be written over (None: new arrays).
 
     Returns:
       the chunk (up to the tick whose update raised, if one did), False, and the exception (or None).
@@ -401,21 +411,20 @@ def _ticks_many(plant, law, allocator, rotors, times, trajectories, world, effec
     # transpose per chunk is cheaper than one per tick. The plant writes each tick's state straight
     # into its row.
     if buffers is None or len(buffers[0]) < t_count:
-        states, commands, thrusts = (
-            np.empty((t_count, _STATE_WIDTH, n)),
-            np.empty((t_count, n, 4)),
-            np.empty((t_count, n, 4)),
-        )
-        outputs: np.ndarray | None = None
+        states, outputs = np.empty((t_count, _STATE_WIDTH, n)), None
+        commands, thrusts = np.empty((t_count, n, 4)), np.empty((t_count, n, 4))
+        measured = np.empty((t_count, _STATE_WIDTH, n)) if sensing is not None else None
     else:  # the last chunk's arrays, already in memory: no page to fault in
-        states, outputs, commands, thrusts = (b[:t_count] if b is not None else None for b in buffers)
+        states, outputs, commands, thrusts, measured = (b[:t_count] if b is not None else None for b in buffers)
+    measure = sensing.measure_many if sensing is not None else None
     read_states, update, step_many = plant.read_states, law.update, plant.step_many
     k = 0
     failure = None
     for j, t in enumerate(times.tolist()):
         state = read_states(states[j])
+        seen = state if measure is None else measure(state, noise[j], measured[j])
         try:
-            out = update(t, state, references[j])
+            out = update(t, seen, references[j])
         except Exception as exc:  # as in _ticks_one; every vehicle of the batch shares the law
             failure = exc
             break
@@ -443,10 +452,11 @@ def _ticks_many(plant, law, allocator, rotors, times, trajectories, world, effec
             step_many(rotors.wrench_many(produced), None if still else world[k])
             k += 1
     plant.warnings.clear()  # a diverging vehicle's warnings; the limits report it
-    arrays = (states, outputs, commands, thrusts)
+    arrays = (states, outputs, commands, thrusts, measured)
     if failure is not None:
         t_count = j
         states, commands, thrusts = states[:t_count], commands[:t_count], thrusts[:t_count]
+        measured = measured[:t_count] if measured is not None else None
         outputs = outputs[:t_count] if outputs is not None else np.empty((0, OUTPUT_WIDTH, n))
     assert outputs is not None
     if per_rotor:  # as in _ticks_one: the record's thrust and moments are the rotor commands' wrench
@@ -458,6 +468,8 @@ def _ticks_many(plant, law, allocator, rotors, times, trajectories, world, effec
         thrusts = commands
         achieved = outputs_tnf[:, :, 0:4]
     chunk = _Chunk(t_count, states.transpose(0, 2, 1), outputs_tnf, commands, thrusts, achieved)
+    if measured is not None:
+        chunk.measured = measured.transpose(0, 2, 1)
     chunk.buffers = arrays
     return chunk, False, failure
 
