@@ -22,6 +22,10 @@ from quadsim.config.scenario import load_scenario
 HERE = Path(__file__).parent
 sys.path.insert(0, str(HERE))  # bench/rotorpy_helix.py
 REPEATS = 7
+# Dryden turbulence, motion capture at 100 Hz, an IMU, 10 ticks of latency and the Kalman estimator.
+SENSED = ["wind=[{kind='dryden', speed=4, direction=0.5}]", "estimator=kalman", "sensors.position_noise=0.002",
+          "sensors.attitude_noise=0.005", "sensors.gyro_noise=0.01", "sensors.gyro_bias_walk=0.001",
+          "sensors.accelerometer_noise=0.05", "sensors.mocap_rate=100", "sensors.latency=10"]  # fmt: skip
 
 
 def best_of(fn: Callable[[], object], repeats: int = REPEATS) -> float:
@@ -73,8 +77,10 @@ def bench_single_run() -> dict:
     out: dict = {"us_per_step_bare_mj_step": round(bare_mj_step_us(), 3)}
     steps = round((12.0 - 0.5) / 0.001)
     # The paper run for the target; the X500's figure-eight (which flies on both) for what motors add.
+    # And the same figure-eight in Dryden wind, seen through noisy, late sensors and the Kalman filter,
+    # for what the world and the estimator add.
     cases = (("ideal", "paper_table2", []), ("x500 ideal", "x500_figure_eight", ["plant.rotors=ideal"]),
-             ("x500 motors", "x500_figure_eight", []))  # fmt: skip
+             ("x500 motors", "x500_figure_eight", []), ("x500 sensed", "x500_figure_eight", SENSED))  # fmt: skip
     for label, name, extra in cases:
         sets = [a for e in extra for a in ("--set", e)]
         base = [name, "-c", "eso-dsmc", "--name", "bench", *sets]
@@ -93,6 +99,10 @@ def bench_single_run() -> dict:
         out["x500 motors"]["us_per_step_as_run"] - out["x500 ideal"]["us_per_step_as_run"], 2
     )
     out["x500 motors"]["target_extra_us"] = 2.0
+    out["x500 sensed"]["sensing_and_wind_minus_motors_us"] = round(
+        out["x500 sensed"]["us_per_step_as_run"] - out["x500 motors"]["us_per_step_as_run"], 2
+    )
+    out["x500 sensed"]["target_extra_us"] = 3.0
     out["ratio_as_run_to_bare"] = round(out["ideal"]["us_per_step_as_run"] / out["us_per_step_bare_mj_step"], 2)
     return out
 
@@ -171,6 +181,13 @@ def bench_campaign() -> dict:
         "ideal": ["paper_table2", "--vary", "disturbance.0.roll=uniform(-12, 12)"],
         # On real rotors: the X500's figure-eight (12 s), its mass varied.
         "motors": ["x500_figure_eight", "--vary", "plant.mass=uniform(1.9, 2.3)"],
+        # The same in Dryden wind of varied speed, through noisy sensors and the Kalman estimator.
+        "sensed": [
+            "x500_figure_eight",
+            "--vary",
+            "wind.0.speed=uniform(0, 8)",
+            *[a for e in SENSED for a in ("--set", e)],
+        ],
     }
     for rotors, args in campaigns.items():
         with tempfile.TemporaryDirectory() as tmp:
@@ -185,6 +202,7 @@ def bench_campaign() -> dict:
                        "failure_rate": summary["failure_rate"]}  # fmt: skip
     out["ideal"]["target_vehicle_steps_per_s"] = 1.2e6
     out["motors"]["target_vehicle_steps_per_s"] = 1.0e6
+    out["sensed"]["target_vehicle_steps_per_s"] = 1.0e6
     return out
 
 
