@@ -151,6 +151,7 @@ class SensingStage:
             x, y, z = self.position
             vx, vy, vz = self.velocity
             r, p, w = self.attitude
+            dr, dp, dw = body_rates_to_euler_rates(r, p, gx, gy, gz)
         else:
             # Attitude: the gyro integrated, pulled towards the fix.
             r, p, w = self.attitude
@@ -182,8 +183,11 @@ class SensingStage:
                 p11, p12, p22 = (1 - k1) * p11, (1 - k1) * p12, p22 - k2 * p12
             self.covariance = [p11, p12, p22]
             self.position, self.velocity = [x, y, z], [vx, vy, vz]
+            # The Euler rates of the estimate, from the sines and cosines just taken
+            # (:func:`quadsim.rotations.body_rates_to_euler_rates` in its order of operations).
+            across = sr * gy + cr * gz
+            dr, dp, dw = gx + across * (sp / cp), cr * gy - sr * gz, across / cp
         qw, qx, qy, qz = euler_to_quat(r, p, w)
-        dr, dp, dw = body_rates_to_euler_rates(r, p, gx, gy, gz)
         return _new_tuple(VehicleState, (x, y, z, vx, vy, vz, qw, qx, qy, qz, gx, gy, gz, r, p, w, dr, dp, dw))
 
     # -- N vehicles -----------------------------------------------------------------------
@@ -261,10 +265,12 @@ class SensingStage:
                 velocity += k2 * innovation
                 p11, p12, p22 = (1 - k1) * p11, (1 - k1) * p12, p22 - k2 * p12
             self._covariance = [p11, p12, p22]
+            across = sr * gy + cr * gz  # the estimate's Euler rates, as in :meth:`_estimate`
+            out[16], out[17], out[18] = gx + across * (sp / cp), cr * gy - sr * gz, across / cp
+        if not self.kalman:
+            out[16:19] = _euler_rates(attitude[0], attitude[1], gx, gy, gz)
         out[0:3], out[3:6], out[10:13], out[13:16] = position, velocity, entry[6:9], attitude
-        r, p, w = attitude
-        out[6:10] = _quaternions(r, p, w)
-        out[16:19] = _euler_rates(r, p, gx, gy, gz)
+        out[6:10] = _quaternions(*attitude)
         return _new_tuple(VehicleState, out)
 
 
