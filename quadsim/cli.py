@@ -284,15 +284,13 @@ def _compare(args: argparse.Namespace) -> int:
 
 
 def _sweep(args: argparse.Namespace) -> int:
-    from quadsim.app.sweep import make_campaign, run_campaign, summary_table
-    from quadsim.config.scenario import load_scenario
-    from quadsim.errors import ConfigError
+    from quadsim.app.sweep import check_scheduler, make_campaign, run_campaign, summary_table
 
-    if args.chunk_size < 1:
-        raise ConfigError("--chunk-size must be at least 1", source="quadsim sweep")
+    if args.scheduler is not None:  # its form, before anything runs; whether it answers, before anything is written
+        check_scheduler(args.scheduler)
     campaign = make_campaign(args.scenario, args.controller, args.vary, args.samples, args.grid, args.seed,
                              args.overrides, args.chunk_size, allow_import=args.allow_import)  # fmt: skip
-    scenario = load_scenario(campaign.scenario, list(args.overrides), allow_import=_import_policy(args))
+    scenario = campaign.load()
     name = scenario.name
     out = args.out or Path("recordings") / f"{name}__sweep"
     summary = run_campaign(campaign, out, scheduler=args.scheduler)

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import contextlib
 import csv
 import json
 import math
@@ -272,3 +273,164 @@ def test_distribution_figures_have_units_counts_and_no_spread_around_a_constant(
     assert heat.get_xlabel() == "plant.mass [kg]" and heat.get_ylabel() == "controllers.pd.attitude_kp [1/s²]"
     assert "position RMSE of pd on hover" in heat.get_title() and "4 grid points" in heat.get_title()
     assert figures["heatmap"].axes[1].get_ylabel() == "position RMSE [m]"
+
+
+# --------------------------------------------------------------------------------------
+# Campaigns that cannot mix or lose samples (issue 9)
+
+
+def _hover_copy(tmp_path, duration="5.0"):
+    from quadsim import assets
+
+    path = tmp_path / "my_hover.toml"
+    path.write_text(
+        (assets.scenarios_dir() / "hover.toml").read_text().replace("duration = 5.0", f"duration = {duration}")
+    )
+    return path
+
+
+def test_a_resume_against_an_edited_scenario_is_refused_and_says_how_to_start_over(tmp_path, capsys):
+    scenario = _hover_copy(tmp_path, "0.5")
+    out = tmp_path / "c"
+    args = ["sweep", str(scenario), "-c", "pd", "--samples", "3", "--vary", "plant.mass=uniform(1.9, 2.1)",
+            "--out", str(out)]  # fmt: skip
+    assert main(args) == 0
+    before = (out / "results.csv").read_bytes()
+    stored = json.loads((out / "campaign.json").read_text())
+    assert len(stored["fingerprint"]["hash"]) == 64 and stored["fingerprint"]["versions"]["mujoco"]
+    assert (out / "scenario.toml").read_text() == scenario.read_text(), "the file as the campaign flew it"
+    capsys.readouterr()
+    # an edit of the start in the file, with the same command
+    scenario.write_text(scenario.read_text().replace("[0.3, -0.2, 0.8]", "[0.3, -0.2, 0.7]"))
+    assert main(args) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "holds a different campaign" in err and "resolved scenario differs" in err, err
+    assert f"rm -r {out}" in err and "another --out" in err, err
+    # a changed --set, and a changed seed, are other campaigns too
+    scenario.write_text(_hover_copy(tmp_path, "0.5").read_text())
+    assert main([*args, "--set", "controllers.pd.attitude_kp=90"]) == 2
+    assert "overrides was []" in capsys.readouterr().err
+    assert main([*args, "--seed", "1"]) == 2
+    assert "the sampled plan differs" in capsys.readouterr().err
+    assert (out / "results.csv").read_bytes() == before, "a refused resume writes nothing"
+    # the file as it was: the same campaign, resumed (nothing left to run)
+    assert main(args) == 0
+    assert (out / "results.csv").read_bytes() == before
+
+
+def test_a_folder_from_before_the_fingerprint_is_refused(tmp_path, capsys):
+    campaign = make_campaign("hover", "pd", ["plant.mass=uniform(1.9, 2.1)"], 2, False, 0, ["duration=0.3"])
+    (tmp_path / "campaign.json").write_text(json.dumps({"scenario": campaign.scenario, "controller": "pd"}))
+    with pytest.raises(ConfigError, match=r"older quadsim.*rm -r"):
+        ResultsFile(tmp_path, campaign)
+
+
+def test_workers_fly_the_text_the_campaign_was_made_with(tmp_path):
+    """An edit of the file while a campaign runs must not reach the samples still to fly."""
+    scenario = _hover_copy(tmp_path, "0.4")
+    campaign = make_campaign(str(scenario), "pd", ["plant.mass=uniform(1.9, 2.1)"], 2, False, 0)
+    scenario.write_text(scenario.read_text().replace("duration = 0.4", "duration = 0.2"))
+    rows = run_chunk(campaign, [0, 1])
+    assert [r["end_time"] for r in rows] == [pytest.approx(0.4), pytest.approx(0.4)]
+
+
+def test_a_row_torn_inside_its_last_field_is_rerun(tmp_path):
+    campaign = make_campaign("hover", "pd", ["plant.mass=uniform(1.9, 2.1)"], 4, False, 0, ["duration=0.5"])
+    run_campaign(campaign, tmp_path, progress=False, workers=1)
+    whole = read_rows(tmp_path / "results.csv")
+    text = (tmp_path / "results.csv").read_text()
+    # The kill of issue 9: the last row cut inside its final field, so that it still has every column.
+    (tmp_path / "results.csv").write_text(text[:-4])
+    assert ResultsFile(tmp_path, campaign).done() == {0, 1, 2}, "a torn row is not done"
+    # A row that ends but whose content is not what was written does not count either.
+    lines = text.splitlines(keepends=True)
+    lines[2] = lines[2].replace("completed", "complete", 1)
+    (tmp_path / "results.csv").write_text("".join(lines[:-1]) + lines[-1][:-4])
+    assert ResultsFile(tmp_path, campaign).done() == {0, 2}
+    run_campaign(campaign, tmp_path, progress=False, workers=1)
+    again = read_rows(tmp_path / "results.csv")
+    valid = ResultsFile(tmp_path, campaign).rows()
+    assert sorted(int(r["sample"]) for r in valid) == [0, 1, 2, 3], "every sample exactly once"
+    assert valid == whole, "the rerun rows are the rows the torn ones would have been"
+    assert len(again) == 5, "the broken row stays in the file, but does not count"
+
+
+def test_a_torn_header_is_rewritten(tmp_path):
+    campaign = make_campaign("hover", "pd", ["plant.mass=uniform(1.9, 2.1)"], 2, False, 0, ["duration=0.3"])
+    ResultsFile(tmp_path, campaign)
+    (tmp_path / "results.csv").write_text("sample,plant.ma")
+    run_campaign(campaign, tmp_path, progress=False, workers=1)
+    assert sorted(int(r["sample"]) for r in read_rows(tmp_path / "results.csv")) == [0, 1]
+
+
+def _raises_for_heavy(scenarios, controller, progress=None):
+    """fly_scenarios, except that it raises for a batch that holds a sample heavier than 2.0 kg."""
+    from quadsim.app import runs
+
+    if any(s.plant.mass > 2.0 for s in scenarios):
+        raise OverflowError("(34, 'Numerical result out of range')")
+    return runs.__dict__["_real_fly_scenarios"](scenarios, controller, progress)
+
+
+def test_a_sample_that_raises_is_written_failed_and_the_campaign_goes_on(tmp_path, monkeypatch, capsys):
+    from quadsim.app import runs
+
+    monkeypatch.setitem(runs.__dict__, "_real_fly_scenarios", runs.fly_scenarios)
+    monkeypatch.setattr(runs, "fly_scenarios", _raises_for_heavy)  # the workers are forked: they inherit it
+    args = ["sweep", "hover", "-c", "pd", "--samples", "8", "--vary", "plant.mass=uniform(1.8, 2.2)", "--set",
+            "duration=0.5", "--out", str(tmp_path / "c"), "--chunk-size", "8"]  # fmt: skip
+    assert main(args) == 0
+    rows = read_rows(tmp_path / "c" / "results.csv")
+    assert sorted(int(r["sample"]) for r in rows) == list(range(8))
+    heavy = [r for r in rows if float(r["plant.mass"]) > 2.0]
+    light = [r for r in rows if float(r["plant.mass"]) <= 2.0]
+    assert heavy and light
+    for row in heavy:
+        assert row["status"] == "failed" and row["reason"] == "OverflowError: (34, 'Numerical result out of range')"
+    assert all(r["status"] == "completed" and r["thrust_total_variation"] for r in light)
+    summary = json.loads((tmp_path / "c" / "summary.json").read_text())
+    assert summary["failed"] == len(heavy) and summary["completed"] == len(light)
+    # each light sample's row is its single run's
+    row = light[0]
+    single = run_scenario(load_scenario("hover", ["duration=0.5", f"plant.mass={row['plant.mass']}"]), "pd")
+    assert single.metrics.thrust_total_variation == pytest.approx(float(row["thrust_total_variation"]), rel=1e-9)
+    # and the resume has nothing left to run: the failed samples are done
+    assert main(args) == 0
+    assert len(read_rows(tmp_path / "c" / "results.csv")) == 8
+
+
+def _children(pid):
+    import psutil
+
+    try:
+        return psutil.Process(pid).children(recursive=True)
+    except psutil.NoSuchProcess:
+        return []
+
+
+def test_kill_9_of_the_sweep_leaves_no_worker_alive(tmp_path):
+    psutil = pytest.importorskip("psutil")
+    command = [sys.executable, "-m", "quadsim", "sweep", "hover", "-c", "pd", "--samples", "40", "--vary",
+               "plant.mass=uniform(1.9, 2.1)", "--out", str(tmp_path / "c"), "--set", "duration=5",
+               "--chunk-size", "2"]  # fmt: skip
+    process = subprocess.Popen(command, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
+                               start_new_session=True)  # fmt: skip
+    workers: list = []
+    try:
+        deadline = time.monotonic() + 60
+        while time.monotonic() < deadline and len(workers) < 2:
+            workers = [p for p in _children(process.pid) if "resource_tracker" not in " ".join(p.cmdline())]
+            time.sleep(0.1)
+        assert len(workers) >= 2, "the sweep should have started its workers"
+        time.sleep(0.5)  # into their chunks
+        process.kill()  # SIGKILL of the main process only, not of its group
+        process.wait()
+        _, alive = psutil.wait_procs(workers, timeout=5)
+        assert not alive, f"workers outlived the sweep by 5 s: {[p.pid for p in alive]}"
+    finally:  # whatever happened, leave nothing running
+        if process.poll() is None:
+            process.kill()
+            process.wait()
+        for worker in workers:
+            with contextlib.suppress(psutil.Error):
+                worker.kill()

@@ -6,13 +6,30 @@ values reproduces it exactly. Samples fly in chunks through the engine of a sing
 at a time (:func:`quadsim.app.runs.fly_scenarios`); finished chunks are appended to ``results.csv``
 at once, so a killed campaign loses only the chunks in flight, and the same command on the same
 ``--out`` resumes.
+
+A campaign cannot mix or lose samples:
+
+- ``campaign.json`` holds a fingerprint of the fully resolved scenario (the file's content with the
+  ``--set`` changes, every default filled in, the vehicle's files, the controller's gains), the
+  versions that compute it and the sampled plan; a resume whose fingerprint differs is refused.
+- The workers validate the scenario text read when the campaign was made, never the file again, so
+  an edit during a campaign cannot reach the samples still to fly.
+- Every row of ``results.csv`` is one line ending in the CRC-32 of the rest of it; a row whose
+  checksum does not match (a write cut by a kill) does not count, and its sample flies again.
+- A sample that raises is written as ``failed`` with the exception as its reason; the rest go on.
+- Local workers die with the campaign's process (they watch it, and on Linux the kernel kills them
+  when it goes), so ``kill -9`` of a sweep leaves no worker behind.
 """
 
 from __future__ import annotations
 
 import ast
+import contextlib
 import csv
+import dataclasses
 import functools
+import hashlib
+import io
 import itertools
 import json
 import math
@@ -20,9 +37,12 @@ import os
 import re
 import shlex
 import sys
-from collections.abc import Callable, Sequence
-from dataclasses import asdict, dataclass
+import tempfile
+import zlib
+from collections.abc import Callable, Mapping, Sequence
+from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -107,7 +127,7 @@ class Campaign:
     """What to run; stored as ``campaign.json`` so that a resumed campaign is the same campaign.
 
     Attributes:
-      scenario: scenario file.
+      scenario: scenario file (absolute path).
       controller: registry name.
       vary: the rules, as written.
       samples: number of samples (for a grid, the product of the linspace sizes).
@@ -117,6 +137,9 @@ class Campaign:
       chunk_size: samples per batched chunk.
       allow_import: whether the scenario file may name ``package.module:ClassName`` controllers
         (``--allow-import``; the campaign's own controller may always be one).
+      text: the scenario file's content when the campaign was made; the workers validate this text,
+        so that an edit of the file while the campaign runs cannot reach its samples.
+      fingerprint: JSON of :func:`fingerprint` (the resolved scenario, versions and plan, hashed).
     """
 
     scenario: str
@@ -128,6 +151,8 @@ class Campaign:
     overrides: tuple[str, ...] = ()
     chunk_size: int = 500
     allow_import: bool = False
+    text: str | None = None
+    fingerprint: str = ""
 
     def import_policy(self):
         """What the scenario file may import (see :func:`quadsim.config.scenario.load_scenario`)."""
@@ -145,16 +170,40 @@ class Campaign:
 
     def values(self) -> list[list[float]]:
         """Every sample's values, one list per sample in the order of the rules."""
-        rules = self.rules()
-        if self.grid:
-            return [list(v) for v in itertools.product(*(r.draw(None, 0) for r in rules))]  # type: ignore[arg-type]
-        rng = np.random.default_rng(self.seed)
-        columns = [r.draw(rng, self.samples) for r in rules]
-        return [list(row) for row in zip(*columns)]
+        return [list(row) for row in _values(self.vary, self.grid, self.seed, self.samples)]
 
     def assignments(self, values: Sequence[float]) -> list[str]:
         """A sample's ``--set`` assignments (``repr`` round-trips the floats exactly)."""
         return [*self.overrides, *(f"{r.key}={v!r}" for r, v in zip(self.rules(), values))]
+
+    def load(self, overrides: Sequence[str] | None = None):
+        """The campaign's scenario from :attr:`text` (the file as it was), with ``overrides``
+        (default: the campaign's own ``--set``)."""
+        from quadsim.config.scenario import load_scenario, scenario_from_text
+
+        overrides = list(self.overrides if overrides is None else overrides)
+        if self.text is None:
+            return load_scenario(self.scenario, overrides, allow_import=self.import_policy())
+        return scenario_from_text(self.text, Path(self.scenario), overrides, allow_import=self.import_policy())
+
+    def asked(self) -> dict:
+        """What the command asked for, as ``campaign.json`` stores it (without the text)."""
+        skip = ("text", "fingerprint")
+        data = {f.name: getattr(self, f.name) for f in dataclasses.fields(self) if f.name not in skip}
+        for key in ("vary", "overrides"):
+            data[key] = list(data[key])
+        return data
+
+
+@functools.lru_cache(maxsize=8)
+def _values(vary: tuple[str, ...], grid: bool, seed: int, samples: int) -> tuple[tuple[float, ...], ...]:
+    # Cached: a worker asks for them for every chunk, and a million samples take a while to draw.
+    rules = _parse_rules(vary)
+    if grid:
+        return tuple(itertools.product(*(r.draw(None, 0) for r in rules)))  # type: ignore[arg-type]
+    rng = np.random.default_rng(seed)
+    columns = [r.draw(rng, samples) for r in rules]
+    return tuple(zip(*columns))
 
 
 def make_campaign(scenario: str, controller: str, vary: Sequence[str], samples: int, grid: bool, seed: int,
@@ -163,51 +212,229 @@ def make_campaign(scenario: str, controller: str, vary: Sequence[str], samples: 
     """Validate the rules and build the campaign.
 
     Raises:
-      ConfigError: a malformed rule, a grid rule that is not linspace (or the reverse), an unknown key,
-        or a value the scenario rejects (checked on the first sample).
+      ConfigError: a malformed rule, a key varied twice, a grid rule that is not linspace (or the
+        reverse), a negative seed, an unknown key, or a value the scenario rejects (checked on the
+        first sample).
     """
-    from quadsim.config.scenario import load_scenario, resolve_scenario_path
+    from quadsim.config.scenario import resolve_scenario_path, scenario_from_text
 
     if not vary:
         raise ConfigError("give at least one --vary KEY=DIST", source="quadsim sweep")
+    if isinstance(seed, bool) or not isinstance(seed, int) or not 0 <= seed < 2**63:
+        raise ConfigError(f"--seed must be a whole number from 0 to 2**63 - 1, got {seed}", source="quadsim sweep")
+    if isinstance(chunk_size, bool) or not isinstance(chunk_size, int) or chunk_size < 1:
+        raise ConfigError("--chunk-size must be at least 1", source="quadsim sweep")
     rules = [parse_vary(v) for v in vary]
+    seen: dict[str, str] = {}
+    for rule, text in zip(rules, vary):
+        if rule.key in seen:  # the second would silently replace the first
+            raise ConfigError(f"{rule.key} is varied twice (also by --vary {seen[rule.key]}); give one rule per key",
+                              source=f"--vary {text}")  # fmt: skip
+        seen[rule.key] = text
     for rule, text in zip(rules, vary):
         if grid != (rule.kind == "linspace"):
             need = "linspace(a, b, n)" if grid else "uniform, normal or choice (linspace needs --grid)"
             raise ConfigError(f"use {need}", source=f"--vary {text}")
     if grid:
-        samples = int(np.prod([int(r.args[2]) for r in rules]))
-    elif not 1 <= samples <= 1_000_000:
+        samples = math.prod(int(r.args[2]) for r in rules)
+    elif isinstance(samples, bool) or not isinstance(samples, int) or not 1 <= samples <= 1_000_000:
         raise ConfigError("--samples must be between 1 and 1000000", source="quadsim sweep")
     if samples > 1_000_000:
         raise ConfigError(f"the grid has {samples} points; at most 1000000", source="quadsim sweep")
-    path = str(resolve_scenario_path(scenario).resolve())  # absolute: workers may start elsewhere
-    campaign = Campaign(path, controller, tuple(vary), samples, grid, seed, tuple(overrides), chunk_size, allow_import)
-    policy = campaign.import_policy()
+    resolved = resolve_scenario_path(scenario)
+    path = str(resolved.resolve())  # absolute: workers may start elsewhere
     try:
-        load_scenario(path, overrides, allow_import=policy).controller(controller)  # a bad --set is reported as one
+        text = resolved.read_text(encoding="utf-8")
+    except (OSError, UnicodeDecodeError) as exc:
+        raise ConfigError(f"cannot read the file ({exc})", source=str(scenario)) from None
+    campaign = Campaign(path, controller, tuple(vary), samples, grid, seed, tuple(overrides), chunk_size, allow_import,
+                        text)  # fmt: skip
+    policy = campaign.import_policy()
+
+    def load(assignments: Sequence[str]):
+        return scenario_from_text(text, resolved, assignments, allow_import=policy)
+
+    try:
+        base = load(overrides)
+        base.controller(controller)  # a bad --set is reported as one
     except ConfigError as exc:
         if exc.source is not None:
             raise
         raise ConfigError(exc.message, source=f"--controller {controller}", field=exc.field) from None
     first = campaign.values()[0]
-    for rule, text, value in zip(rules, vary, first):  # then each rule on its own, so an error names it
+    for rule, text_, value in zip(rules, vary, first):  # then each rule on its own, so an error names it
         try:
-            load_scenario(path, [*overrides, f"{rule.key}={value!r}"], allow_import=policy)
+            load([*overrides, f"{rule.key}={value!r}"])
         except ConfigError as exc:
             field = (exc.field or "").removesuffix(" (from --set)") or None
-            raise ConfigError(exc.message, source=f"--vary {text}", field=field) from None
-    load_scenario(path, campaign.assignments(first), allow_import=policy)
-    return campaign
+            raise ConfigError(exc.message, source=f"--vary {text_}", field=field) from None
+    load(campaign.assignments(first))
+    return dataclasses.replace(campaign, fingerprint=json.dumps(fingerprint(campaign, base), sort_keys=True))
+
+
+# --------------------------------------------------------------------------------------
+# The fingerprint of a campaign: what it computes, hashed, so that a resume cannot mix campaigns
+
+
+def fingerprint(campaign: Campaign, base) -> dict:
+    """What decides a campaign's numbers, hashed: the resolved scenario, the versions, the plan.
+
+    Args:
+      campaign: the campaign.
+      base: its scenario with the campaign's ``--set`` overrides (a :class:`Scenario`).
+
+    Returns:
+      ``{"scenario": sha256, "plan": sha256, "versions": {...}, "hash": sha256 of the rest}``:
+      ``scenario`` hashes every field of the validated scenario (defaults filled in, ``--set``
+      applied), the campaign controller's resolved gains and the vehicle's asset files; ``plan``
+      hashes every sample's values; ``versions`` names quadsim, MuJoCo, NumPy, Python and the
+      controller's code.
+    """
+    import platform
+
+    import mujoco
+
+    import quadsim
+
+    resolved = {f.name: _canonical(getattr(base, f.name)) for f in dataclasses.fields(base)
+                if f.name not in ("source", "text", "raw")}  # fmt: skip
+    resolved["campaign_controller"] = {"name": campaign.controller,
+                                       "gains": _canonical(base.controller(campaign.controller).gains)}  # fmt: skip
+    resolved["vehicle_files"] = _vehicle_files(base.vehicle)
+    versions = {"quadsim": quadsim.__version__, "mujoco": mujoco.__version__, "numpy": np.__version__,
+                "python": platform.python_version(),
+                "controller": _controller_version(campaign.controller)}  # fmt: skip
+    plan = {"rules": list(campaign.vary), "grid": campaign.grid, "seed": campaign.seed, "samples": campaign.samples,
+            "values": [[repr(v) for v in row] for row in campaign.values()]}  # fmt: skip
+    parts = {"scenario": _sha256(resolved), "plan": _sha256(plan), "versions": versions}
+    return {**parts, "hash": _sha256(parts)}
+
+
+def _sha256(value: Any) -> str:
+    return hashlib.sha256(json.dumps(value, sort_keys=True, ensure_ascii=True).encode()).hexdigest()
+
+
+def _canonical(value: Any) -> Any:
+    """A JSON form of a validated value that is the same for the same value in any process."""
+    from quadsim.world.expressions import Expression
+
+    if isinstance(value, Expression):
+        return {"expression": value.text}
+    if dataclasses.is_dataclass(value) and not isinstance(value, type):
+        return {"type": type(value).__name__,
+                **{f.name: _canonical(getattr(value, f.name)) for f in dataclasses.fields(value)
+                   if not f.name.startswith("_")}}  # fmt: skip
+    if isinstance(value, Mapping):
+        return {str(k): _canonical(v) for k, v in sorted(value.items(), key=lambda kv: str(kv[0]))}
+    if isinstance(value, (set, frozenset)):  # a set's order changes from process to process
+        return sorted((_canonical(v) for v in value), key=lambda v: json.dumps(v, sort_keys=True))
+    if isinstance(value, (list, tuple)):
+        return [_canonical(v) for v in value]
+    if isinstance(value, np.ndarray):
+        return _canonical(value.tolist())
+    if isinstance(value, (float, np.floating)):
+        return repr(float(value))  # exact, and NaN and inf have a JSON form this way
+    if isinstance(value, (bool, int, str)) or value is None:
+        return value
+    if isinstance(value, np.integer):
+        return int(value)
+    if hasattr(value, "value") and isinstance(value.value, str):  # an enum
+        return value.value
+    return str(value)
+
+
+def _vehicle_files(vehicle: str) -> dict[str, str]:
+    # The resolved vehicle is its folder's MJCF and gains: hash every file that is not documentation.
+    from quadsim import assets
+
+    folder = assets.scene_path(vehicle).parent
+    return {p.name: hashlib.sha256(p.read_bytes()).hexdigest() for p in sorted(folder.iterdir())
+            if p.is_file() and p.suffix in (".xml", ".toml", ".stl", ".obj", ".msh", ".png")}  # fmt: skip
+
+
+def _controller_version(name: str) -> str:
+    """The controller's origin, and for one from outside quadsim a hash of its module's source."""
+    import inspect
+
+    from controllers import plugins
+
+    spec = plugins.resolve(name)
+    version = spec.origin
+    if spec.origin != "built-in":
+        cls = getattr(spec.factory, "cls", None)
+        try:
+            source = inspect.getsourcefile(cls) if cls is not None else None
+        except TypeError:
+            source = None
+        if source and os.path.isfile(source):
+            version += f"; {Path(source).name} sha256 {hashlib.sha256(Path(source).read_bytes()).hexdigest()[:16]}"
+    return version
+
+
+def _differences(stored: Mapping[str, Any], campaign: Campaign) -> list[str]:
+    """What differs between a folder's ``campaign.json`` and this campaign, in words (empty: the same)."""
+    if stored.get("format") != CAMPAIGN_FORMAT:
+        return ["the folder was started by an older quadsim, whose campaign.json has no fingerprint"]
+    asked, now = stored.get("asked", {}), campaign.asked()
+    found = [f"{key} was {asked.get(key)!r}, now {now[key]!r}" for key in now if asked.get(key) != now[key]]
+    before, after = stored.get("fingerprint", {}), json.loads(campaign.fingerprint)
+    if before.get("hash") == after["hash"]:
+        return found
+    if before.get("scenario") != after["scenario"]:
+        found.append("the resolved scenario differs (the file, a --set value, a default or the vehicle's files "
+                     "changed)")  # fmt: skip
+    if before.get("plan") != after["plan"]:
+        found.append("the sampled plan differs")
+    for key, value in after["versions"].items():
+        old = before.get("versions", {}).get(key)
+        if old != value:
+            found.append(f"{key} was {old}, now {value}")
+    return found or ["its fingerprint differs"]
 
 
 _progress_queue = None  # in a local worker: where it reports the vehicle-steps of its chunks as they go
 
 
-def _install_progress_queue(queue) -> None:
-    """Initializer of a local worker process (the queue is inherited at its start)."""
+def _start_worker(queue, parent: int) -> None:
+    """Initializer of a local worker process: the progress queue (inherited at its start), and death
+    with the parent.
+
+    A worker must not outlive the campaign's process: on Linux the kernel sends it SIGKILL when the
+    parent dies (``PR_SET_PDEATHSIG``), and everywhere a thread of it checks once a second that its
+    parent is still the one that started it (an orphan is adopted by another). Ctrl-C goes to the
+    whole terminal's process group; the parent alone decides what it means, so the workers ignore it.
+    """
+    import signal
+    import threading
+
     global _progress_queue
     _progress_queue = queue
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    _die_with_parent()
+    if os.getppid() != parent:  # the parent died before the line above took effect
+        os._exit(1)
+
+    def watch() -> None:
+        import time
+
+        while os.getppid() == parent:
+            time.sleep(1.0)
+        os._exit(1)
+
+    threading.Thread(target=watch, name="quadsim-parent-watch", daemon=True).start()
+
+
+def _die_with_parent() -> None:
+    if not sys.platform.startswith("linux"):
+        return
+    import ctypes
+    import signal
+
+    try:
+        libc = ctypes.CDLL(None, use_errno=True)
+        libc.prctl(1, int(signal.SIGKILL), 0, 0, 0)  # PR_SET_PDEATHSIG = 1
+    except (OSError, AttributeError):  # no prctl here: the watching thread is enough
+        pass
 
 
 def _chunk_reporter(key: int) -> Callable[[int], None] | None:
@@ -220,16 +447,20 @@ def _chunk_reporter(key: int) -> Callable[[int], None] | None:
 def run_chunk(campaign: Campaign, ids: Sequence[int]) -> list[dict]:
     """Run some samples of a campaign and return their result rows (in a worker).
 
-    In a local worker, the chunk's vehicle-steps are reported to the parent's progress bar as the
-    engine takes them (about ten times a second), not once at the end.
+    Every sample gets a row: ``invalid`` when the scenario rejects its values, ``failed`` with the
+    exception as the reason when flying it raises (the chunk's other samples fly on), else the
+    engine's status. In a local worker, the chunk's vehicle-steps are reported to the parent's
+    progress bar as the engine takes them (about ten times a second), not once at the end.
     """
-    from quadsim.app.runs import fly_scenarios
-    from quadsim.config.scenario import load_scenario, scenario_from_mapping, scenario_label
+    from quadsim.config.scenario import scenario_from_mapping, scenario_label
 
     values = campaign.values()
     rows, valid, scenarios = [], [], []
     policy = campaign.import_policy()
-    base = load_scenario(campaign.scenario, allow_import=policy)  # parse the file once; each sample re-validates
+    try:
+        base = campaign.load([])  # parse the text once; each sample re-validates
+    except Exception as exc:  # the same text validated in the parent; only a broken worker gets here
+        return [_row(campaign, i, values[i], "failed", _reason(exc), 0.0, {}) for i in ids]
     source = scenario_label(campaign.scenario)
     for i in ids:
         try:
@@ -241,20 +472,54 @@ def run_chunk(campaign: Campaign, ids: Sequence[int]) -> list[dict]:
             valid.append(i)
         except ConfigError as exc:
             rows.append(_row(campaign, i, values[i], "invalid", str(exc), 0.0, {}))
+        except Exception as exc:  # validation itself broke: this sample fails, not the campaign
+            rows.append(_row(campaign, i, values[i], "failed", _reason(exc), 0.0, {}))
     report = _chunk_reporter(ids[0]) if ids else None
     if report is not None:  # the real number of steps: invalid samples do not fly, durations may vary
         _progress_queue.put(("total", ids[0], sum(round(s.duration / s.control_period) for s in scenarios)))
-    if scenarios:
-        for i, o in zip(valid, fly_scenarios(scenarios, campaign.controller, progress=report)):
-            rows.append(_row(campaign, i, values[i], o.status.value, o.reason, o.end_time, o.metrics.as_dict()))
+    rows += _fly(campaign, valid, scenarios, report)
     return sorted(rows, key=lambda r: r["sample"])
+
+
+def _fly(campaign: Campaign, ids: list[int], scenarios: list, report) -> list[dict]:
+    """Fly samples together; when that raises, or a batch's law raised for all of them, fly each half
+    on its own, down to the one sample that raises, which is written as failed."""
+    from quadsim.app.runs import fly_scenarios
+
+    if not scenarios:
+        return []
+    values = campaign.values()
+    try:
+        outcomes = fly_scenarios(scenarios, campaign.controller, progress=report)
+    except Exception as exc:
+        if len(scenarios) == 1:
+            return [_row(campaign, ids[0], values[ids[0]], "failed", _reason(exc), 0.0, {})]
+        outcomes = None
+    if outcomes is not None and len(scenarios) > 1 and any(_law_raised(o) for o in outcomes):
+        outcomes = None  # in a batch, one sample's exception ends every vehicle: find whose it was
+    if outcomes is None:
+        half = len(scenarios) // 2
+        return _fly(campaign, ids[:half], scenarios[:half], report) + \
+            _fly(campaign, ids[half:], scenarios[half:], report)  # fmt: skip
+    return [_row(campaign, i, values[i], o.status.value, o.reason, o.end_time, o.metrics.as_dict())
+            for i, o in zip(ids, outcomes)]  # fmt: skip
+
+
+def _law_raised(outcome) -> bool:
+    reason = outcome.reason or ""
+    return outcome.status.value == "failed" and (" raised " in reason or "broke its interface" in reason)
+
+
+def _reason(exc: BaseException) -> str:
+    message = f": {exc}" if str(exc) else ""
+    return f"{type(exc).__name__}{message}"
 
 
 def _row(campaign: Campaign, i: int, values, status: str, reason, end_time: float, metrics: dict) -> dict:
     row: dict = {"sample": i}
     for rule, value in zip(campaign.rules(), values):
         row[rule.key] = repr(value)
-    row.update(status=status, reason=reason or "", end_time=end_time)
+    row.update(status=status, reason=_one_line(reason or ""), end_time=end_time)
     for name in RESULT_METRICS:
         row[name] = metrics.get(name)
     for axis, value in zip("xyz", metrics.get("moment_total_variation") or [None] * 3):
@@ -262,76 +527,148 @@ def _row(campaign: Campaign, i: int, values, status: str, reason, end_time: floa
     return row
 
 
+def _one_line(text: str) -> str:
+    # A row is one line of results.csv (that is how a cut one is found): no line breaks in a reason.
+    return re.sub(r"[\x00-\x1f\x7f]+", " ", str(text)).strip()
+
+
+CHECKSUM = "crc32"
+
+
 def columns(campaign: Campaign) -> list[str]:
-    """The header of ``results.csv``."""
+    """The header of ``results.csv``; the last column is the CRC-32 of the rest of the row's line."""
     return ["sample", *campaign.vary_keys(), "status", "reason", "end_time", *RESULT_METRICS,
-            *(f"moment_total_variation_{a}" for a in "xyz")]  # fmt: skip
+            *(f"moment_total_variation_{a}" for a in "xyz"), CHECKSUM]  # fmt: skip
 
 
 # --------------------------------------------------------------------------------------
 # Output folder: campaign.json, results.csv (appended), summary.json, figures
 
+CAMPAIGN_FORMAT = 2  # campaign.json with the fingerprint
+
 
 class ResultsFile:
-    """``results.csv`` in a campaign folder: appended chunk by chunk, read back to resume."""
+    """``results.csv`` in a campaign folder: appended chunk by chunk, read back to resume.
+
+    Opening it writes ``campaign.json`` and ``scenario.toml`` (the file as the campaign flies it), or,
+    for a folder that holds a campaign already, checks that it is this one.
+
+    Raises:
+      ConfigError: the folder holds another campaign (what differs, and how to start over).
+    """
 
     def __init__(self, out: Path, campaign: Campaign):
         self.out, self.campaign = out, campaign
         self.path = out / "results.csv"
-        out.mkdir(parents=True, exist_ok=True)
+        self.header = columns(campaign)
         spec = out / "campaign.json"
-        stored = json.loads(spec.read_text()) if spec.is_file() else None
-        if stored is not None and stored != _jsonable(campaign):
-            raise ConfigError(
-                "this folder holds a different campaign; give another --out or delete it", source=str(out)
-            )
-        spec.write_text(json.dumps(_jsonable(campaign), indent=2) + "\n")
+        stored = None
+        if spec.is_file():
+            try:
+                stored = json.loads(spec.read_text(encoding="utf-8"))
+            except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
+                raise ConfigError(
+                    f"campaign.json is unreadable ({exc}); to start over, delete the folder "
+                    f"(rm -r {shlex.quote(str(out))}) or give another --out",
+                    source=str(out),
+                ) from None
+        elif self.path.is_file():
+            stored = {}
+        if stored is not None:
+            different = _differences(stored, campaign)
+            if different:
+                raise ConfigError(
+                    f"this folder holds a different campaign ({'; '.join(different)}); to start over, delete it "
+                    f"(rm -r {shlex.quote(str(out))}) or give another --out", source=str(out))  # fmt: skip
+            return
+        out.mkdir(parents=True, exist_ok=True)
+        document = {"format": CAMPAIGN_FORMAT, "asked": campaign.asked(),
+                    "fingerprint": json.loads(campaign.fingerprint)}  # fmt: skip
+        if campaign.text is not None:
+            _write_atomically(out / "scenario.toml", campaign.text)
+        _write_atomically(spec, json.dumps(document, indent=2) + "\n")
 
     def done(self) -> set[int]:
-        """Sample ids already written (a row cut short by a kill is ignored and rerun)."""
-        if not self.path.is_file():
-            return set()
-        with self.path.open(newline="") as f:
-            reader = csv.DictReader(f)
-            ids = set()
-            for row in reader:
-                if row.get(columns(self.campaign)[-1]) is not None and row["status"]:
-                    ids.add(int(row["sample"]))
-            return ids
+        """Sample ids already written whole (a row cut short by a kill does not count: it is rerun)."""
+        return set(self._verified())
 
     def append(self, rows: Sequence[dict]) -> None:
-        """Append rows and flush them to disk."""
-        header = columns(self.campaign)
-        fresh = not self.path.is_file() or self.path.stat().st_size == 0
-        if not fresh:
-            self._drop_partial_line()
-        with self.path.open("a", newline="") as f:
-            writer = csv.DictWriter(f, fieldnames=header)
-            if fresh:
-                writer.writeheader()
-            for row in rows:
-                writer.writerow({k: ("" if v is None else v) for k, v in row.items()})
+        """Append rows, each one line with its checksum, and flush them to disk."""
+        self._repair()
+        lines = []
+        for row in rows:
+            line = _csv_line([("" if row.get(k) is None else row.get(k)) for k in self.header[:-1]])
+            lines.append(f"{line},{zlib.crc32(line.encode('utf-8')):08x}\n")
+        with self.path.open("a", encoding="utf-8", newline="") as f:
+            f.write("".join(lines))
             f.flush()
             os.fsync(f.fileno())
 
-    def _drop_partial_line(self) -> None:
-        with self.path.open("rb+") as f:
-            data = f.read()
-            if data and not data.endswith(b"\n"):
-                f.truncate(data.rfind(b"\n") + 1)
+    def _repair(self) -> None:
+        """Cut a last line that has no end (a write cut by a kill); write the header into an empty file."""
+        data = self.path.read_bytes() if self.path.is_file() else b""
+        keep = data[: data.rfind(b"\n") + 1]
+        if keep != data:
+            with self.path.open("rb+") as f:
+                f.truncate(len(keep))
+        if not keep:
+            with self.path.open("w", encoding="utf-8", newline="") as f:
+                f.write(_csv_line(self.header) + "\n")
+                f.flush()
+                os.fsync(f.fileno())
+        elif keep.split(b"\n", 1)[0].decode("utf-8", "replace") != _csv_line(self.header):
+            raise ConfigError(
+                f"results.csv's header is not this campaign's; to start over, delete the folder "
+                f"(rm -r {shlex.quote(str(self.out))}) or give another --out",
+                source=str(self.out),
+            )
+
+    def _verified(self) -> dict[int, dict]:
+        """The rows whose checksum matches, by sample id (the first of a sample's rows)."""
+        if not self.path.is_file():
+            return {}
+        rows: dict[int, dict] = {}
+        lines = self.path.read_bytes().split(b"\n")
+        for raw in lines[1:-1]:  # the header; the last piece has no line end (empty, or a cut row)
+            text = raw.decode("utf-8", "replace")
+            body, sep, crc = text.rpartition(",")
+            if not sep or not re.fullmatch(r"[0-9a-f]{8}", crc) or zlib.crc32(body.encode("utf-8")) != int(crc, 16):
+                continue
+            fields = next(csv.reader([body]))
+            if len(fields) != len(self.header) - 1:
+                continue
+            row = dict(zip(self.header, [*fields, crc]))
+            try:
+                rows.setdefault(int(row["sample"]), row)
+            except ValueError:
+                continue
+        return rows
 
     def rows(self) -> list[dict]:
-        """Every row, one per sample (the last one if a sample appears twice), sorted by id."""
-        with self.path.open(newline="") as f:
-            by_id = {int(r["sample"]): r for r in csv.DictReader(f)}
+        """Every row written whole, one per sample, sorted by id."""
+        by_id = self._verified()
         return [by_id[i] for i in sorted(by_id)]
 
 
-def _jsonable(campaign: Campaign) -> dict:
-    data = asdict(campaign)
-    for key in ("vary", "overrides"):
-        data[key] = list(data[key])
-    return data
+def _csv_line(values: Sequence[Any]) -> str:
+    buffer = io.StringIO()
+    csv.writer(buffer, lineterminator="").writerow(values)
+    return buffer.getvalue()
+
+
+def _write_atomically(path: Path, text: str) -> None:
+    """Write through a temporary file of a name of its own, then rename: no reader sees half a file."""
+    handle, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    try:
+        with os.fdopen(handle, "w", encoding="utf-8") as f:
+            f.write(text)
+            f.flush()
+            os.fsync(f.fileno())
+        os.replace(tmp, path)
+    except BaseException:
+        with contextlib.suppress(OSError):
+            os.unlink(tmp)
+        raise
 
 
 # How each metric is shown: unit, factor from its SI value, and what a sample without a value means.
@@ -599,8 +936,10 @@ def run_local(campaign: Campaign, todo: list[list[int]], sink: Callable[[list[di
               progress: CampaignProgress | None = None) -> None:  # fmt: skip
     """Run chunks in local worker processes, handing each finished chunk to ``sink``.
 
-    A worker that dies is reported through ``report`` and its chunk retried (twice at most).
-    The workers report their vehicle-steps through a queue to ``progress`` as they go.
+    A worker that dies is reported through ``report`` and its chunk retried; a chunk whose worker
+    died three times is split into its samples, and a sample whose worker died three times is
+    written as failed. The workers report their vehicle-steps through a queue to ``progress`` as
+    they go, and die with this process (:func:`_start_worker`).
     """
     import multiprocessing
     from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
@@ -609,8 +948,9 @@ def run_local(campaign: Campaign, todo: list[list[int]], sink: Callable[[list[di
     workers = max(1, min(workers or os.cpu_count() or 1, len(todo)))
     method = "fork" if "fork" in multiprocessing.get_all_start_methods() else "spawn"
     context = multiprocessing.get_context(method)
-    attempts = {tuple(c): 0 for c in todo}
+    attempts: dict[tuple[int, ...], int] = {}
     pending_chunks = list(todo)
+    values = campaign.values()
     while pending_chunks:
         # A fresh queue per pool: a worker that died may have left the last one's lock held. A
         # SimpleQueue has no feeder thread, and a message this small is written in one atomic write.
@@ -620,8 +960,8 @@ def run_local(campaign: Campaign, todo: list[list[int]], sink: Callable[[list[di
             while messages is not None and not messages.empty():
                 progress.message(*messages.get())
 
-        with ProcessPoolExecutor(workers, mp_context=context, initializer=_install_progress_queue,
-                                 initargs=(messages,)) as pool:  # fmt: skip
+        with ProcessPoolExecutor(workers, mp_context=context, initializer=_start_worker,
+                                 initargs=(messages, os.getpid())) as pool:  # fmt: skip
             futures = {}
             for c in pending_chunks:
                 if progress is not None:
@@ -638,11 +978,21 @@ def run_local(campaign: Campaign, todo: list[list[int]], sink: Callable[[list[di
                         rows = future.result()
                     except BrokenProcessPool:
                         broken = True
-                        attempts[tuple(chunk)] += 1
-                        if attempts[tuple(chunk)] > 2:
-                            raise RuntimeError(f"samples {chunk[0]}–{chunk[-1]}: a worker died three times") from None
-                        report(f"a worker died running samples {chunk[0]}–{chunk[-1]}; retrying them")
-                        pending_chunks.append(chunk)
+                        key = tuple(chunk)
+                        attempts[key] = attempts.get(key, 0) + 1
+                        span = f"sample {chunk[0]}" if len(chunk) == 1 else f"samples {chunk[0]}–{chunk[-1]}"
+                        if attempts[key] < 3:
+                            report(f"a worker died running {span}; retrying them")
+                            pending_chunks.append(chunk)
+                        elif len(chunk) > 1:  # one of them kills its worker: find which, one by one
+                            report(f"a worker died three times running {span}; running them one by one")
+                            pending_chunks += [[i] for i in chunk]
+                        else:
+                            report(f"a worker died three times running sample {chunk[0]}; written as failed")
+                            reason = "the worker process died three times running this sample"
+                            sink([_row(campaign, chunk[0], values[chunk[0]], "failed", reason, 0.0, {})])
+                            if progress is not None:
+                                progress.finish(chunk)
                         continue
                     sink(rows)
                     if progress is not None:
@@ -654,73 +1004,108 @@ def run_local(campaign: Campaign, todo: list[list[int]], sink: Callable[[list[di
             messages.close()
 
 
-def run_dask(campaign: Campaign, todo: list[list[int]], sink: Callable[[list[dict]], None], scheduler: str,
-             report: Callable[[str], None] = print, progress: CampaignProgress | None = None) -> None:  # fmt: skip
-    """Run chunks on a Dask distributed cluster; tasks on a lost worker are retried by the scheduler.
+def check_scheduler(address: str) -> str:
+    """A Dask scheduler address, checked for its form before anything runs (``tcp://HOST:PORT``).
 
-    Progress moves per finished chunk here: remote workers have no queue back to this process.
+    Raises:
+      ConfigError: not an address; the message shows the form.
     """
+    match = re.fullmatch(r"(?:(tcp|tls|ws|wss)://)?(\[[0-9A-Fa-f:.]+\]|[A-Za-z0-9_.-]+):(\d{1,5})/?", address or "")
+    if match is None or not 1 <= int(match.group(3)) <= 65535:
+        raise ConfigError(f"{address!r} is not a Dask scheduler address; give tcp://HOST:PORT, e.g. "
+                          "tcp://10.0.0.5:8786", source="--scheduler")  # fmt: skip
+    return address if match.group(1) else f"tcp://{address}"
+
+
+def connect(scheduler: str):
+    """A Dask client of the scheduler at ``scheduler``.
+
+    Raises:
+      ConfigError: Dask is not installed, the address is malformed, or no scheduler answers there.
+    """
+    address = check_scheduler(scheduler)
     try:
-        from distributed import Client, as_completed
+        from distributed import Client
     except ImportError:
         raise ConfigError('--scheduler needs Dask: pip install "quadsim[cluster]"', source="quadsim sweep") from None
     try:
-        client = Client(scheduler, timeout=10)
-    except OSError as exc:
-        raise ConfigError(f"no Dask scheduler answers at {scheduler} ({exc})", source="--scheduler") from None
-    with client:
-        futures = {client.submit(run_chunk, campaign, c, retries=2, pure=False): c for c in todo}
-        for c in todo:
-            if progress is not None:
-                progress.start(c)
-        for future in as_completed(futures):
-            if future.status == "error":
-                report(f"a chunk failed on the cluster after retries: {future.exception()}")
-                continue
+        return Client(address, timeout=10)
+    except (OSError, ValueError, TypeError) as exc:  # TimeoutError is an OSError
+        raise ConfigError(f"no Dask scheduler answers at {scheduler} ({type(exc).__name__}: {exc})",
+                          source="--scheduler") from None  # fmt: skip
+
+
+def run_dask(campaign: Campaign, todo: list[list[int]], sink: Callable[[list[dict]], None], client,
+             report: Callable[[str], None] = print, progress: CampaignProgress | None = None) -> None:  # fmt: skip
+    """Run chunks on a Dask distributed cluster; tasks on a lost worker are retried by the scheduler.
+
+    A chunk the cluster cannot finish after its retries is written as failed, sample by sample, with
+    the cluster's reason. Progress moves per finished chunk here: remote workers have no queue back to
+    this process.
+    """
+    from distributed import as_completed
+
+    values = campaign.values()
+    futures = {client.submit(run_chunk, campaign, c, retries=2, pure=False): c for c in todo}
+    for c in todo:
+        if progress is not None:
+            progress.start(c)
+    for future in as_completed(futures):
+        chunk = futures[future]
+        if future.status == "error":
+            why = _reason(future.exception())
+            report(f"samples {chunk[0]}–{chunk[-1]} failed on the cluster after retries: {why}")
+            sink([_row(campaign, i, values[i], "failed", f"on the cluster: {why}", 0.0, {}) for i in chunk])
+        else:
             sink(future.result())
-            if progress is not None:
-                progress.finish(futures[future])
+        if progress is not None:
+            progress.finish(chunk)
 
 
 def run_campaign(campaign: Campaign, out: Path, *, scheduler: str | None = None, workers: int | None = None,
                  progress: bool = True) -> dict:  # fmt: skip
     """Run (or resume) a campaign into ``out`` and write its summary and figures.
 
+    Raises:
+      ConfigError: ``out`` holds another campaign, or the scheduler cannot be reached (before
+        anything is written).
+
     Returns:
       the summary (also written to ``summary.json``).
     """
     from tqdm import tqdm
 
-    from quadsim.app.runs import write_atomically
-    from quadsim.config.scenario import load_scenario
-
     tqdm.monitor_interval = 0  # no monitor thread: the local workers are forked from this process
-    results = ResultsFile(out, campaign)
-    done = results.done()
-    todo_ids = [i for i in range(campaign.samples) if i not in done]
-    size = campaign.chunk_size
-    n_workers = workers or os.cpu_count() or 1
-    if scheduler is None and todo_ids:
-        size = max(1, min(size, math.ceil(len(todo_ids) / n_workers)))
-    todo = chunks(todo_ids, size)
+    with contextlib.ExitStack() as stack:
+        client = stack.enter_context(connect(scheduler)) if scheduler else None  # before the folder is made
+        results = ResultsFile(out, campaign)
+        done = results.done()
+        todo_ids = [i for i in range(campaign.samples) if i not in done]
+        size = campaign.chunk_size
+        n_workers = workers or os.cpu_count() or 1
+        if scheduler is None and todo_ids:
+            size = max(1, min(size, math.ceil(len(todo_ids) / n_workers)))
+        todo = chunks(todo_ids, size)
 
-    def note(message: str) -> None:
-        tqdm.write(f"quadsim: {message}", file=sys.stderr)
+        def note(message: str) -> None:
+            tqdm.write(f"quadsim: {message}", file=sys.stderr)
 
-    base = load_scenario(campaign.scenario, list(campaign.overrides))
-    ticks = round(base.duration / base.control_period)
-    with tqdm(total=campaign.samples * ticks, initial=len(done) * ticks, unit="step", unit_scale=True,
-              desc="sweep", file=sys.stderr, disable=not progress, smoothing=0.1, mininterval=0.25,
-              bar_format="{desc}: {percentage:3.0f}%|{bar}| {n_fmt}/{total_fmt} vehicle-steps "
-                         "[{elapsed}<{remaining}, {rate_fmt}{postfix}]") as bar:  # fmt: skip
-        tracker = CampaignProgress(bar, ticks, campaign.samples, len(done))
-        if todo:
-            if scheduler:
-                run_dask(campaign, todo, results.append, scheduler, note, tracker)
-            else:
-                run_local(campaign, todo, results.append, n_workers, note, tracker)
+        if done and todo and progress:
+            note(f"resuming {out}: {len(done)} of {campaign.samples} samples done, {len(todo_ids)} to run")
+        base = campaign.load()
+        ticks = round(base.duration / base.control_period)
+        with tqdm(total=campaign.samples * ticks, initial=len(done) * ticks, unit="step", unit_scale=True,
+                  desc="sweep", file=sys.stderr, disable=not progress, smoothing=0.1, mininterval=0.25,
+                  bar_format="{desc}: {percentage:3.0f}%|{bar}| {n_fmt}/{total_fmt} vehicle-steps "
+                             "[{elapsed}<{remaining}, {rate_fmt}{postfix}]") as bar:  # fmt: skip
+            tracker = CampaignProgress(bar, ticks, campaign.samples, len(done))
+            if todo:
+                if client is not None:
+                    run_dask(campaign, todo, results.append, client, note, tracker)
+                else:
+                    run_local(campaign, todo, results.append, n_workers, note, tracker)
     rows = results.rows()
     summary = summarize(campaign, rows)
-    write_atomically(out / "summary.json", json.dumps(summary, indent=2) + "\n")
+    _write_atomically(out / "summary.json", json.dumps(summary, indent=2) + "\n")
     write_figures(campaign, rows, out / "figures")
     return summary

@@ -247,15 +247,65 @@ def load_scenario(name_or_path: str | Path | None = None, overrides: Sequence[st
     path = resolve_scenario_path(name_or_path)
     source = scenario_label(path)
     try:
+        if path.stat().st_size > MAX_FILE_BYTES:
+            raise ConfigError(f"the file is {path.stat().st_size} bytes; a scenario file has at most "
+                              f"{MAX_FILE_BYTES} (1 MB)", source=source)  # fmt: skip
         text = path.read_text(encoding="utf-8")
     except (OSError, UnicodeDecodeError) as exc:
         raise ConfigError(f"cannot read the file ({exc})", source=source) from None
+    return scenario_from_text(text, path, overrides, allow_import=allow_import)
+
+
+def scenario_from_text(text: str, path: Path, overrides: Sequence[str] = (), *,
+                       allow_import: plugins.ImportPolicy = False) -> Scenario:  # fmt: skip
+    """Parse, override and validate a scenario's TOML text, as read from ``path``.
+
+    Raises:
+      ConfigError: the text or an override is malformed; the message names the file and field.
+    """
+    source = scenario_label(path)
+    raw = parse_toml(text, source)
+    return scenario_from_mapping(raw, source=source, text=text, overrides=overrides, path=path,
+                                 allow_import=allow_import)  # fmt: skip
+
+
+def parse_toml(text: str, source: str) -> dict[str, Any]:
+    """TOML text as a mapping, with no table or array nested deeper than :data:`MAX_NESTING`.
+
+    Raises:
+      ConfigError: not TOML, or nested too deeply (which would exhaust the parser's recursion).
+    """
+    if len(text) > MAX_FILE_BYTES:
+        raise ConfigError(f"the text is {len(text)} characters; a scenario has at most {MAX_FILE_BYTES}", source=source)
     try:
         raw = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
         raise ConfigError(f"not valid TOML ({exc})", source=source) from None
-    return scenario_from_mapping(raw, source=source, text=text, overrides=overrides, path=path,
-                                 allow_import=allow_import)  # fmt: skip
+    except RecursionError:
+        raise ConfigError(f"tables or arrays nested too deeply; at most {MAX_NESTING} levels", source=source) from None
+    field = _too_deep(raw)
+    if field is not None:
+        raise ConfigError(f"nested too deeply; at most {MAX_NESTING} levels of tables and arrays", source=source,
+                          field=field)  # fmt: skip
+    return raw
+
+
+MAX_FILE_BYTES = 1_000_000
+MAX_NESTING = 16  # the deepest a scenario needs is 4 (expect.NAME.metric.max); copying deeper ones recurses
+
+
+def _too_deep(value: Any, limit: int = MAX_NESTING) -> str | None:
+    """The dotted path of the first value nested deeper than ``limit``, or None (iterative: no recursion)."""
+    stack: list[tuple[Any, str, int]] = [(value, "", 0)]
+    while stack:
+        node, where, depth = stack.pop()
+        if depth > limit:
+            return where or None
+        if isinstance(node, Mapping):
+            stack += [(v, f"{where}.{k}" if where else str(k), depth + 1) for k, v in node.items()]
+        elif isinstance(node, list):
+            stack += [(v, f"{where}.{i}" if where else str(i), depth + 1) for i, v in enumerate(node)]
+    return None
 
 
 def scenario_from_mapping(
