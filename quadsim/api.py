@@ -375,7 +375,7 @@ def sweep(scenario: str | Path, controller: ControllerLike, vary: Mapping[str, s
 
     rows = ResultsFile(folder, campaign).rows()
     table: dict[str, np.ndarray] = {}
-    for column in columns(campaign):
+    for column in columns(campaign)[:-1]:  # the last is the row's checksum
         values = [r.get(column, "") for r in rows]
         if column == "sample":
             table[column] = np.array([int(v) for v in values])

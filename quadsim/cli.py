@@ -152,6 +152,7 @@ def _run(args: argparse.Namespace) -> int:
     scenario = load_scenario(args.scenario, _with_plant(args), allow_import=_import_policy(args))
     names = _controller_names(args, scenario)
     settings = _video_settings(args, scenario) if args.video else None
+    _print_warnings(scenario)
     label = output_name(scenario, args.name)
     live, live_error = _open_live_viewer(args)
     outcomes, directories, failures = [], [], []
@@ -219,6 +220,15 @@ def _run(args: argparse.Namespace) -> int:
 _RUN_FILES = ("metrics.json", "result.npz", "scenario.toml", "run.rrd", "run.mp4")
 
 
+def _print_warnings(scenario) -> None:
+    """The scenario's warnings (legal, but likely unintended), one line each on stderr."""
+    from quadsim.config.scenario import scenario_label
+    from quadsim.errors import one_line
+
+    for warning in scenario.warnings:
+        print(f"quadsim: warning: {one_line(scenario_label(scenario.source))}: {warning}", file=sys.stderr)
+
+
 def _scenario_line(scenario) -> str:
     """``name (the file it came from): description``, the file as the user can type it."""
     from quadsim.config.scenario import is_bundled, scenario_label
@@ -271,6 +281,7 @@ def _compare(args: argparse.Namespace) -> int:
     policy = _import_policy(args)
     scenario = load_scenario(args.scenario, overrides, allow_import=policy)
     names = _controller_names(args, scenario)
+    _print_warnings(scenario)
     out = Path(args.out) / f"{output_name(scenario, args.name)}__compare"
     runs = run_variants(scenario.source, [Variant(name, name) for name in names], overrides, allow_import=policy)
     write_comparison(runs, out, title=f"{scenario.name}: {scenario.description}")
@@ -291,6 +302,7 @@ def _sweep(args: argparse.Namespace) -> int:
     campaign = make_campaign(args.scenario, args.controller, args.vary, args.samples, args.grid, args.seed,
                              args.overrides, args.chunk_size, allow_import=args.allow_import)  # fmt: skip
     scenario = campaign.load()
+    _print_warnings(scenario)
     name = scenario.name
     out = args.out or Path("recordings") / f"{name}__sweep"
     summary = run_campaign(campaign, out, scheduler=args.scheduler)
@@ -374,6 +386,8 @@ def _check(args: argparse.Namespace) -> int:
     from quadsim.config.scenario import is_bundled, load_scenario, scenario_label
 
     scenario = load_scenario(args.scenario, args.overrides, allow_import=args.allow_import)
+    scenario.check_references([c.name for c in scenario.controllers])  # as `quadsim run` of the file would
+    _print_warnings(scenario)
     line = (f"{scenario_label(scenario.source)}: ok ({scenario.name}, {scenario.duration:g} s, "
             f"controllers {', '.join(c.name for c in scenario.controllers)})")  # fmt: skip
     if scenario.source is not None and is_bundled(scenario.source):

@@ -6,6 +6,19 @@ code 2 (bad input) or 1 (a run that did not finish), never a traceback.
 
 from __future__ import annotations
 
+import re
+
+_CONTROL = re.compile(r"[\x00-\x1f\x7f-\x9f]")
+
+
+def one_line(text: str) -> str:
+    """``text`` with every control character escaped (``\\n``, ``\\x1b``), so that it prints as one inert line.
+
+    Messages quote what the user gave (a ``--set`` with a line break, a path with an escape
+    sequence); printed raw, that would break the one-line promise or act on the terminal.
+    """
+    return _CONTROL.sub(lambda m: repr(m.group())[1:-1], text)
+
 
 class QuadsimError(Exception):
     """Base class of every error quadsim raises on purpose."""
@@ -28,7 +41,7 @@ class ConfigError(QuadsimError, ValueError):
 
     def _render(self) -> str:
         parts = [p for p in (self.source, self.field) if p]
-        return ": ".join([*parts, self.message])
+        return one_line(": ".join([*parts, self.message]))
 
     def located(self, *, source: str | None = None, field_prefix: str | None = None) -> ConfigError:
         """Return a copy that also names the file and the enclosing field.

@@ -126,6 +126,8 @@ def test_a_failed_video_still_prints_the_table_and_writes_every_run(tmp_path, mo
     out, err = capsys.readouterr()
     assert code == 1
     assert "eso-dsmc    completed" in out and "pd          completed" in out
+    # paper_table2 cut to 1 s: its disturbances start later, which a warning says
+    err = "".join(line for line in err.splitlines(keepends=True) if not line.startswith("quadsim: warning: "))
     assert err.count("\n") == 1 and err.startswith("quadsim: error: ") and "OpenGL" in err and "[" not in err
     for controller in ("eso-dsmc", "pd"):
         assert sorted(p.name for p in tmp_path.glob(f"*__{controller}/*")) == [

@@ -364,7 +364,7 @@ def _controller_version(name: str) -> str:
         cls = getattr(spec.factory, "cls", None)
         try:
             source = inspect.getsourcefile(cls) if cls is not None else None
-        except TypeError:
+        except (TypeError, OSError):  # defined in a notebook or by exec: no file to hash
             source = None
         if source and os.path.isfile(source):
             version += f"; {Path(source).name} sha256 {hashlib.sha256(Path(source).read_bytes()).hexdigest()[:16]}"

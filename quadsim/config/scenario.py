@@ -9,6 +9,7 @@ Every problem raises :class:`ConfigError` naming the file and the dotted field
 from __future__ import annotations
 
 import copy
+import functools
 import math
 import re
 import tomllib
@@ -22,7 +23,7 @@ import numpy as np
 from controllers import plugins, resolve_gains
 from controllers.base import gains_from_mapping
 from quadsim import assets
-from quadsim.errors import ConfigError
+from quadsim.errors import ConfigError, ExpressionError
 from quadsim.sensing.estimators import ESTIMATORS
 from quadsim.sensing.sensors import SensorConfig
 from quadsim.sim.clock import substeps
@@ -31,7 +32,7 @@ from quadsim.sim.metrics import SCALAR_METRICS, STATUSES, Bound, Expectations, M
 from quadsim.types import InitialCondition, PlantOverrides, VideoSettings
 from quadsim.vehicle.rotors import N_ROTORS, ROTOR_MODES
 from quadsim.world.disturbances import AttitudeDisturbance, Disturbance, ForceDisturbance, RandomForceDisturbance
-from quadsim.world.expressions import parse_expression
+from quadsim.world.expressions import CheckBudget, parse_expression
 from quadsim.world.faults import Payload, RotorFault
 from quadsim.world.references import ExpressionReference, WaypointReference
 from quadsim.world.wind import WIND_KINDS, ConstantWind, DrydenWind, GustWind, RampWind, Wind
@@ -40,6 +41,7 @@ DEFAULT_SCENARIO = "paper_table2"
 _NAME = re.compile(r"^[A-Za-z0-9][A-Za-z0-9_.-]{0,63}$")
 _MAX_DURATION = 3600.0
 _MAX_TICKS = 50_000_000
+_MAX_STEPS = 50_000_000  # physics steps
 
 
 @dataclass(frozen=True)
@@ -88,6 +90,8 @@ class Scenario:
       expect: the bounds of ``[expect]`` and ``[expect.NAME]``.
       limits: divergence limits.
       video: offscreen video settings.
+      warnings: things that are legal but look unintended (a disturbance wholly outside the run), one
+        line each; the command line prints them on stderr.
     """
 
     name: str
@@ -117,6 +121,7 @@ class Scenario:
     limits: Limits
     video: VideoSettings
     raw: Mapping[str, Any] = field(repr=False, default_factory=dict)
+    warnings: tuple[str, ...] = ()
 
     def controller(self, name: str) -> ControllerChoice:
         """The named controller with this scenario's gains for it (defaults if it sets none).
@@ -353,9 +358,16 @@ def apply_override(data: dict[str, Any], assignment: str, source: str) -> str:
     key, sep, value_text = assignment.partition("=")
     key = key.strip()
     where = f"--set {assignment}"
+    if "\n" in assignment or "\r" in assignment:  # TOML would read the first line and drop the rest unseen
+        raise ConfigError("one assignment per --set, on one line; give each KEY=VALUE its own --set", source=where)
     if not sep or not key:
         raise ConfigError("expected KEY=VALUE, for example --set duration=3", source=where)
-    value = parse_override_value(value_text.strip())
+    try:
+        value = parse_override_value(value_text.strip())
+    except RecursionError:
+        raise ConfigError(f"the value is nested too deeply; at most {MAX_NESTING} levels", source=where) from None
+    if _too_deep(value, MAX_NESTING - len(split_key(key))) is not None:
+        raise ConfigError(f"the value is nested too deeply; at most {MAX_NESTING} levels", source=where)
     parts = split_key(key)
     if any(not p for p in parts):
         raise ConfigError(f"malformed key {key!r}; use a dotted path such as disturbance.0.roll", source=where)
@@ -465,6 +477,10 @@ class _Table:
         value = self.get(key, default)
         if not isinstance(value, str):
             raise ConfigError(f"expected a string, got {_describe(value)}", field=self.field(key))
+        bad = _CONTROL.search(value)
+        if bad:  # printed to terminals: an escape sequence or a NUL would act there, not show
+            raise ConfigError(f"contains the control character {bad.group()!r} at position {bad.start()}; use "
+                              "printable text on one line", field=self.field(key))  # fmt: skip
         return value
 
     def vector(self, key: str, default: Any = ..., *, scalar_ok: bool = False, minimum: float | None = None,
@@ -491,6 +507,9 @@ class _Table:
         if unknown:
             valid = ", ".join(sorted(self.used))
             raise ConfigError(f"unknown field; valid fields here are {valid}", field=self.field(unknown[0]))
+
+
+_CONTROL = re.compile(r"[\x00-\x08\x0a-\x1f\x7f-\x9f]")  # C0 (but tab), DEL and C1
 
 
 def _describe(value: Any) -> str:
@@ -530,21 +549,26 @@ def _validate(data: dict[str, Any], source: str, text: str, overrides: tuple[str
     duration = top.number("duration", positive=True, maximum=_MAX_DURATION)
     timestep = top.number("timestep", 0.001, positive=True, maximum=0.1)
     control_period = top.number("control_period", timestep, positive=True, maximum=1.0)
-    substeps(control_period, timestep)
+    n_sub = substeps(control_period, timestep)
+    if duration < control_period * (1 - 1e-9):  # no tick would run, and the run would report "completed"
+        raise ConfigError(f"{duration:g} s is shorter than one control period ({control_period:g} s); nothing would "
+                          "be flown: lengthen it", field="duration")  # fmt: skip
     if duration / control_period > _MAX_TICKS:
         raise ConfigError(f"{duration / control_period:.3g} control ticks; at most {_MAX_TICKS:g}", field="duration")
+    if round(duration / control_period) * n_sub > _MAX_STEPS:
+        raise ConfigError(f"{round(duration / control_period) * n_sub:.3g} physics steps; at most {_MAX_STEPS:g}: "
+                          "lengthen timestep or shorten the run", field="timestep")  # fmt: skip
     seed = top.integer("seed", 0)
     vehicle = top.string("vehicle", "quadcopter")
-    try:
-        assets.scene_path(vehicle)
-    except FileNotFoundError as exc:
-        raise ConfigError(str(exc), field="vehicle") from None
+    if vehicle not in assets.vehicle_names():
+        raise ConfigError(f"no vehicle {vehicle!r}; bundled vehicles: {', '.join(assets.vehicle_names())}",
+                          field="vehicle")  # fmt: skip
 
     plant_model, rotor_mode, plant = _plant(top.get("plant", {}), timestep)
     controllers = _controllers(top.get("controllers", ["eso-dsmc"]), vehicle, rotor_mode, allow_import)
     initial = _initial(top.get("initial", {}))
     reference = _reference(top.get("reference", {}))
-    disturbances = _disturbances(top.get("disturbance", []), seed)
+    disturbances = _disturbances(top.get("disturbance", []), seed, timestep)
     faults = _faults(top.get("fault", []), duration)
     wind = _wind(top.get("wind", []), seed, initial)
     payloads = _payloads(top.get("payload", []), plant, vehicle)
@@ -552,56 +576,101 @@ def _validate(data: dict[str, Any], source: str, text: str, overrides: tuple[str
     estimator = top.string("estimator", "none")
     if estimator not in ESTIMATORS:
         raise ConfigError(f"unknown estimator {estimator!r}; use one of {', '.join(ESTIMATORS)}", field="estimator")
-    metrics = _metrics(top.get("metrics", {}))
+    overridden = {split_key(a.partition("=")[0].strip())[0] for a in overrides}
+    metrics, transient_warning = _metrics(top.get("metrics", {}), duration, shortened="duration" in overridden)
     expect = _expect(top.get("expect", {}), {c.name for c in controllers})
     limits = _limits(top.get("limits", {}))
-    video = _video(top.get("video", {}))
+    video = _video(top.get("video", {}), vehicle)
     top.finish()
     _check_finite_over_run(reference, disturbances, duration, timestep, control_period)
+    warnings = _outside_the_run(duration, control_period, disturbances, faults, wind, payloads)
+    warnings += (transient_warning,) if transient_warning else ()
     return Scenario(
         name=name, description=description, source=path, text=text, overrides=overrides, duration=duration,
         timestep=timestep, control_period=control_period, seed=seed, controllers=controllers, vehicle=vehicle,
         initial=initial, reference=reference, disturbances=disturbances, plant=plant, plant_model=plant_model,
         rotor_mode=rotor_mode, faults=faults, wind=wind, payloads=payloads, sensors=sensors, estimator=estimator,
         metrics=metrics,
-        expect=expect, limits=limits, video=video, raw=data,
+        expect=expect, limits=limits, video=video, raw=data, warnings=warnings,
     )  # fmt: skip
 
 
+def _outside_the_run(duration: float, control_period: float, disturbances, faults, wind,
+                     payloads) -> tuple[str, ...]:  # fmt: skip
+    """Entries that cannot act within ``(0, duration]``: legal (``--set duration=3`` on a longer
+    scenario is), but worth a line, since a silently inert disturbance reads like a robust controller."""
+    out = []
+    span = f"the run (0, {duration:g}] s"
+    for i, d in enumerate(disturbances):
+        if d.start >= duration or d.end <= 0:
+            out.append(f"disturbance.{i}: its window ({d.start:g}, {d.end:g}] s lies outside {span}; it has no effect")
+    for i, f in enumerate(faults):
+        if f.start >= duration:
+            out.append(f"fault.{i}: starts at {f.start:g} s, after {span}; it has no effect")
+    for i, w in enumerate(wind):
+        start, end = getattr(w, "start", -math.inf), getattr(w, "end", math.inf)
+        if getattr(w, "duration", None) is not None:
+            end = start + w.duration
+        if start >= duration or end <= 0:
+            out.append(f"wind.{i}: acts only outside {span}; it has no effect")
+    for i, p in enumerate(payloads):
+        if round(p.time / control_period) >= round(duration / control_period):  # as the engine places it
+            out.append(f"payload.{i}: at {p.time:g} s, after {span}; it has no effect")
+    return tuple(out)
+
+
 def _check_finite_over_run(reference, disturbances, duration, timestep, control_period) -> None:
-    """Evaluate every expression on the grid the run will use, so none fails half-way through."""
+    """Check every expression on the grid the run will use, so none fails half-way through.
+
+    Short grids are evaluated whole; long ones through interval bounds (see
+    :meth:`quadsim.world.expressions.Expression.check_finite`), all of a scenario's expressions
+    within one budget of work, so that validating any file takes a few seconds at most.
+    """
+    budget = CheckBudget()
     ticks = round(duration / control_period)
     for name in ("x", "y", "z", "yaw"):
         if hasattr(reference, name):
-            _check_expression(getattr(reference, name), f"reference.{name}", 0, ticks, control_period)
+            _check_expression(getattr(reference, name), f"reference.{name}", 0, ticks, control_period, budget)
     steps = ticks * substeps(control_period, timestep)
     for i, d in enumerate(disturbances):
-        # physics steps i·dt with start < i·dt ≤ end, as the plant samples them
-        first = max(0, math.floor(d.start / timestep) + 1) if math.isfinite(d.start) else 0
-        last = min(steps - 1, math.floor(d.end / timestep)) if math.isfinite(d.end) else steps - 1
+        first, stop = _active_steps(d.start, d.end, timestep, steps)
         for name in ("roll", "pitch", "yaw", "x", "y", "z"):
             expr = getattr(d, name, None)
             if expr is not None:
-                _check_expression(expr, f"disturbance.{i}.{name}", first, last + 1, timestep)
+                _check_expression(expr, f"disturbance.{i}.{name}", first, stop, timestep, budget)
+
+
+def _active_steps(start: float, end: float, timestep: float, steps: int) -> tuple[int, int]:
+    """The physics steps k·dt with start < k·dt ≤ end among the run's ``steps``, as [first, stop).
+
+    The window is clipped to the run in floating point first, so that an ``end = 1e308`` is the end
+    of the run and not an integer overflow.
+    """
+    run_end = steps * timestep
+    lo = min(max(start, -timestep), run_end) if not math.isnan(start) else -timestep
+    hi = min(max(end, -timestep), run_end) if not math.isnan(end) else run_end
+    first = max(0, math.floor(lo / timestep) + 1)
+    last = min(steps - 1, math.floor(hi / timestep))
+    return first, max(first, last + 1)
 
 
 _CHECKED: dict[tuple, str | None] = {}  # (text, grid) → error message; campaigns load many alike
 
 
-def _check_expression(expr, where: str, first: int, stop: int, step: float) -> None:
+def _check_expression(expr, where: str, first: int, stop: int, step: float, budget: CheckBudget) -> None:
     if expr.constant is not None:
         return
     key = (expr.text, first, stop, step)
     if key not in _CHECKED:
         if len(_CHECKED) > 4096:
             _CHECKED.clear()
-        _CHECKED[key] = None
-        for start in range(first, stop, 200_000):  # chunks bound the memory of long runs
-            try:
-                expr.evaluate(np.arange(start, min(stop, start + 200_000)) * step)
-            except ConfigError as exc:
-                _CHECKED[key] = exc.message
-                break
+        try:
+            expr.check_finite(first, stop, step, budget)
+            _CHECKED[key] = None
+        except ExpressionError as exc:
+            if "too costly" in exc.message:  # depends on what else the scenario spent: not a property of expr
+                raise ConfigError(exc.message, field=where) from None
+            _CHECKED[key] = exc.message
     if _CHECKED[key] is not None:
         raise ConfigError(_CHECKED[key], field=where)
 
@@ -615,6 +684,8 @@ def _controllers(value: Any, vehicle: str, rotor_mode: str,
         for i, name in enumerate(value):
             if not isinstance(name, str):
                 raise ConfigError(f"expected a controller name, got {_describe(name)}", field=f"controllers.{i}")
+            if name in tables:
+                raise ConfigError(f"{name!r} is listed twice; list each controller once", field=f"controllers.{i}")
             tables[name] = {}
     elif isinstance(value, Mapping):
         tables = dict(value)
@@ -688,16 +759,21 @@ def _reference(value: Any) -> ExpressionReference | WaypointReference:
 _DISTURBANCE_KINDS = ("attitude", "force", "random-force")
 
 
+MAX_ENTRIES = 100  # of each [[kind]]: every entry is checked and sampled on every step
+
+
 def _entries(value: Any, name: str) -> list:
     """A ``[[name]]`` array of tables (one table alone counts as one entry)."""
     if isinstance(value, Mapping):
         value = [value]
     if not isinstance(value, list):
         raise ConfigError(f"expected [[{name}]] entries", field=name)
+    if len(value) > MAX_ENTRIES:
+        raise ConfigError(f"{len(value)} entries; at most {MAX_ENTRIES}", field=name)
     return value
 
 
-def _disturbances(value: Any, seed: int) -> tuple[Disturbance, ...]:
+def _disturbances(value: Any, seed: int, timestep: float) -> tuple[Disturbance, ...]:
     value = _entries(value, "disturbance")
     out: list[Disturbance] = []
     for i, entry in enumerate(value):
@@ -717,6 +793,10 @@ def _disturbances(value: Any, seed: int) -> tuple[Disturbance, ...]:
         elif kind == "random-force":
             sigma = t.vector("sigma", scalar_ok=True, minimum=0.0)
             hold = t.number("hold", 0.1, positive=True)
+            if hold < timestep * (1 - 1e-9):  # a new draw per physics step is the finest there is
+                raise ConfigError(f"{hold:g} s is shorter than the physics step ({timestep:g} s); use hold ≥ "
+                                  "timestep (hold = timestep redraws the force every step)",
+                                  field=t.field("hold"))  # fmt: skip
             out.append(RandomForceDisturbance(max(start, 0.0), end, sigma, hold, seed=_entry_seed(seed, i)))
         else:
             raise ConfigError(f"unknown kind {kind!r}; use one of {', '.join(_DISTURBANCE_KINDS)}",
@@ -871,11 +951,31 @@ def _faults(value: Any, duration: float) -> tuple[RotorFault, ...]:
     return tuple(out)
 
 
-def _metrics(value: Any) -> MetricsConfig:
+def _metrics(value: Any, duration: float, shortened: bool) -> tuple[MetricsConfig, str | None]:
+    """``[metrics]``, and a warning when the transient had to be shortened.
+
+    The transient defaults to 2 s, or half the run for a run of 2 s or less. One that is not
+    shorter than the run would leave every metric null (and a run without bounds "ok"): it is
+    refused, unless ``--set duration`` shortened the run (``shortened``), as a quick look at a long
+    scenario does; then the metrics are taken over the second half of the run, and a warning says so.
+    """
     t = _Table(value, "metrics")
-    config = MetricsConfig(t.number("transient", 2.0, minimum=0.0), t.number("settle_band", 0.05, positive=True))
+    default = MetricsConfig().transient if duration > MetricsConfig().transient else duration / 2
+    transient = t.number("transient", default, minimum=0.0)
+    warning = None
+    if transient >= duration:
+        if not shortened:
+            raise ConfigError(f"{transient:g} s is not shorter than the run ({duration:g} s): no tick would be "
+                              f"measured; lower it (--set metrics.transient={duration / 2:g}) or lengthen the run",
+                              field="metrics.transient")  # fmt: skip
+        warning = (
+            f"metrics.transient: {transient:g} s is not shorter than the run shortened by --set duration "
+            f"({duration:g} s); metrics are taken over its second half, t ≥ {duration / 2:g} s"
+        )
+        transient = duration / 2
+    config = MetricsConfig(transient, t.number("settle_band", 0.05, positive=True))
     t.finish()
-    return config
+    return config, warning
 
 
 _BOUND_KEYS = ("max", "min", "max_ratio", "min_ratio", "of")
@@ -973,7 +1073,7 @@ def _limits(value: Any) -> Limits:
     return limits
 
 
-def _video(value: Any) -> VideoSettings:
+def _video(value: Any, vehicle: str) -> VideoSettings:
     t = _Table(value, "video")
     config = VideoSettings(
         fps=t.integer("fps", 30, minimum=1, maximum=240),
@@ -981,5 +1081,18 @@ def _video(value: Any) -> VideoSettings:
         height=t.integer("height", 480, minimum=16, maximum=4096),
         camera=t.string("camera", "track"),
     )
+    cameras = scene_cameras(vehicle)
+    if config.camera not in cameras:  # found here, not after the runs when the video starts
+        raise ConfigError(f"no camera {config.camera!r} in the {vehicle} scene; cameras: {', '.join(cameras)}",
+                          field="video.camera")  # fmt: skip
     t.finish()
     return config
+
+
+@functools.lru_cache(maxsize=16)
+def scene_cameras(vehicle: str) -> tuple[str, ...]:
+    """The named cameras of a vehicle's scene (MJCF), in order."""
+    import mujoco
+
+    model = mujoco.MjModel.from_xml_path(str(assets.scene_path(vehicle)))
+    return tuple(model.camera(i).name for i in range(model.ncam) if model.camera(i).name)
