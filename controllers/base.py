@@ -236,12 +236,17 @@ def unsupported_gain_fields(cls: type) -> list[tuple[str, Any]]:
     return bad
 
 
+MAX_GAIN = 1e9  # a gain's magnitude; the largest default is 400, and 1e9 cubed is still far from overflow
+
+
 def _number(raw: Any, field: dataclasses.Field) -> float:
     if isinstance(raw, bool) or not isinstance(raw, (int, float)):
         raise ConfigError(f"expected a number, got {raw!r}", field=field.name)
     value = float(raw)
     if not math.isfinite(value):
         raise ConfigError(f"expected a finite number, got {raw!r}", field=field.name)
+    if abs(value) > MAX_GAIN:  # a typo, not a gain: squared or cubed in a law it overflows the run
+        raise ConfigError(f"must be within ±{MAX_GAIN:g}, got {value:g}", field=field.name)
     minimum = field.metadata.get("minimum")
     if minimum is not None:
         inclusive = field.metadata.get("inclusive", False)

@@ -86,8 +86,15 @@ def test_a_diverging_vehicle_gets_the_single_runs_status_reason_and_end_time():
 
 def test_a_broken_controller_in_a_batch_does_not_poison_the_others():
     """A gain of 1e300 makes NaN commands; MuJoCo would spread a NaN to every body of the model."""
+    import dataclasses
+
+    from quadsim.config.scenario import ControllerChoice
+
     good = load_scenario("hover", ["duration=1"])
-    bad = load_scenario("hover", ["duration=1", "controllers.pd.position_kp=1e300"])
+    # Validation refuses a gain beyond ±1e9; a plug-in's law can still make NaN, so the engine is tested
+    # with gains built past the validator.
+    gains = dataclasses.replace(good.controller("pd").gains, position_kp=(1e300, 1e300, 1e300))
+    bad = dataclasses.replace(good, controllers=(ControllerChoice("pd", gains, {}),))
     batch = fly_scenarios([good, bad], "pd")
     assert batch[1].status.value == "failed" and "returned a command that is not finite" in batch[1].reason
     _assert_same(batch[0], run_scenario(good, "pd"), "good")

@@ -4,9 +4,12 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
 
+import quadsim.world.expressions as expressions
 from quadsim.errors import ExpressionError
-from quadsim.world.expressions import parse_expression
+from quadsim.world.expressions import CheckBudget, parse_expression
 
 T = np.linspace(0.1, 3.0, 57)
 
@@ -89,3 +92,86 @@ def test_non_finite_values_are_reported_with_the_time():
     expr = parse_expression("log(t - 1)")
     with pytest.raises(ExpressionError, match=r"not finite at t = 0\.1"):
         expr.evaluate(T)
+
+
+# --------------------------------------------------------------------------------------
+# The finiteness check of long grids: interval bounds, then points where they cannot prove it
+
+
+_LEAVES = st.sampled_from(["t", "t", "(t - 1.5)", "(t - 0.7005)", "2", "0.5", "pi", "-3"])
+_UNARY = ["sin", "cos", "tan", "asin", "acos", "atan", "sinh", "cosh", "tanh", "exp", "log", "log10", "sqrt", "abs",
+          "sign", "floor", "ceil"]  # fmt: skip
+
+
+def _combine(children):
+    unary = st.builds(lambda f, a: f"{f}({a})", st.sampled_from(_UNARY), children)
+    binary = st.builds(lambda a, op, b: f"({a} {op} {b})", children, st.sampled_from(["+", "-", "*", "/", "%"]),
+                       children)  # fmt: skip
+    power = st.builds(lambda a, c: f"{a}**{c}", children, st.sampled_from(["2", "3", "0.5", "-1", "-2", "1.5"]))
+    calls = st.builds(lambda f, a, b: f"{f}({a}, {b})", st.sampled_from(["atan2", "min", "max", "hypot", "pow"]),
+                      children, children)  # fmt: skip
+    scaled = st.builds(lambda k, a: f"{k}*{a}", st.sampled_from(["3", "20", "0.1", "700"]), children)
+    return unary | binary | power | calls | scaled
+
+
+EXPRESSIONS = st.recursive(_LEAVES, _combine, max_leaves=6)
+
+
+def _brute_force(expr, first, stop, step):
+    """The first time (and order) where the jet is not finite, evaluating every point; None if none."""
+    _, bad = expr._jet(np.arange(first, stop) * step)
+    return bad
+
+
+@settings(max_examples=300, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(text=EXPRESSIONS, stop=st.sampled_from([3000, 20_000]), step=st.sampled_from([1e-3, 3.7e-4]))
+def test_interval_check_agrees_with_every_point(text, stop, step):
+    """Whatever the intervals prove finite is finite at every grid point; what they find is the first bad point."""
+    try:
+        expr = parse_expression(text)
+    except ExpressionError:
+        return  # a constant part that is undefined: refused at parse time, as it should be
+    truth = _brute_force(expr, 0, stop, step)
+    saved = expressions.DIRECT_WORK
+    expressions.DIRECT_WORK = 0  # the interval path even on this short grid
+    try:
+        expr.check_finite(0, stop, step, CheckBudget(10**12))
+        found = None
+    except ExpressionError as exc:
+        found = exc.message
+    finally:
+        expressions.DIRECT_WORK = saved
+    if truth is None:
+        assert found is None, f"{text}: reported {found}, but every point is finite"
+    else:
+        assert found is not None, f"{text}: proven finite, but not finite at t = {truth[0]}"
+        what = ("value", "first derivative", "second derivative")[truth[1]]
+        assert f"{what} is not finite at t = {truth[0]:.6g} s" in found, (text, truth, found)
+
+
+@pytest.mark.parametrize(("text", "bad_at"), [
+    ("sin(0.3*t)*cos(0.11*t) + tanh(sin(0.05*t))", None),
+    ("0.001*tan(t)", None),  # poles between the grid points: large, but finite at each
+    ("log(3500.5 - t)", 3500.5),
+    ("cosh(t)", 710.476),  # overflows
+    ("sqrt(t - 3000)", 0.0),
+    ("1/(t - 1000.00005)", None),  # the pole falls between two grid points
+    ("1/(t - 1000)", 1000.0),
+])  # fmt: skip
+def test_a_3600_s_grid_at_1e4_s_is_checked_in_well_under_a_second(text, bad_at):
+    import time
+
+    expr = parse_expression(text)
+    start = time.perf_counter()
+    if bad_at is None:
+        expr.check_finite(0, 36_000_000, 1e-4)
+    else:
+        with pytest.raises(ExpressionError, match=f"not finite at t = {bad_at:.6g} s"):
+            expr.check_finite(0, 36_000_000, 1e-4)
+    assert time.perf_counter() - start < 1.5, "36 M points are not evaluated one by one"
+
+
+def test_an_expression_too_costly_to_prove_is_refused_with_what_to_change():
+    expr = parse_expression("1/sin(1000*t + 0.5)")  # a pole every 3 ms: only points can rule them out
+    with pytest.raises(ExpressionError, match=r"too costly to check.*shorten the run"):
+        expr.check_finite(0, 36_000_000, 1e-4, CheckBudget(5_000_000))

@@ -961,7 +961,7 @@ def run_local(campaign: Campaign, todo: list[list[int]], sink: Callable[[list[di
                 progress.message(*messages.get())
 
         with ProcessPoolExecutor(workers, mp_context=context, initializer=_start_worker,
-                                 initargs=(messages, os.getpid())) as pool:  # fmt: skip
+                                 initargs=(messages, os.getpid())) as pool, _ended_on_interrupt(pool):  # fmt: skip
             futures = {}
             for c in pending_chunks:
                 if progress is not None:
@@ -1004,6 +1004,21 @@ def run_local(campaign: Campaign, todo: list[list[int]], sink: Callable[[list[di
             messages.close()
 
 
+@contextlib.contextmanager
+def _ended_on_interrupt(pool):
+    """End the pool's workers at once when this process is interrupted (Ctrl-C, or a signal turned into
+    an exception), rather than wait for their chunks as leaving the pool's ``with`` would: they ignore
+    SIGINT, so that the parent alone decides what it means."""
+    try:
+        yield
+    except BaseException:
+        for process in list(getattr(pool, "_processes", {}).values()):  # the executor has no public kill
+            with contextlib.suppress(OSError, AttributeError):
+                process.kill()
+        pool.shutdown(wait=False, cancel_futures=True)
+        raise
+
+
 def check_scheduler(address: str) -> str:
     """A Dask scheduler address, checked for its form before anything runs (``tcp://HOST:PORT``).
 
@@ -1015,6 +1030,9 @@ def check_scheduler(address: str) -> str:
         raise ConfigError(f"{address!r} is not a Dask scheduler address; give tcp://HOST:PORT, e.g. "
                           "tcp://10.0.0.5:8786", source="--scheduler")  # fmt: skip
     return address if match.group(1) else f"tcp://{address}"
+
+
+CONNECT_TIMEOUT = 10.0  # s a scheduler has to answer
 
 
 def connect(scheduler: str):
@@ -1029,7 +1047,7 @@ def connect(scheduler: str):
     except ImportError:
         raise ConfigError('--scheduler needs Dask: pip install "quadsim[cluster]"', source="quadsim sweep") from None
     try:
-        return Client(address, timeout=10)
+        return Client(address, timeout=CONNECT_TIMEOUT)
     except (OSError, ValueError, TypeError) as exc:  # TimeoutError is an OSError
         raise ConfigError(f"no Dask scheduler answers at {scheduler} ({type(exc).__name__}: {exc})",
                           source="--scheduler") from None  # fmt: skip

@@ -35,14 +35,16 @@ MAX_NODES = 200
 MAX_DEPTH = 32
 MAX_CONSTANT_EXPONENT = 64.0
 
-# The finiteness check (Expression.check_finite). Work is counted in terms × times evaluated; an
-# interval evaluation of a span costs about INTERVAL_COST point evaluations. CHECK_WORK, the work one
-# scenario may take, keeps `quadsim check` of any file within about 2 s on a slow core.
+# The finiteness check (Expression.check_finite). Work is counted in terms × times evaluated (about
+# 3–12 ns each here); an interval evaluation of a span costs about INTERVAL_COST point evaluations.
+# CHECK_WORK, the work one scenario may take, keeps `quadsim check` of any file within about 1.5 s.
 DIRECT_WORK = 4_000_000  # a grid this small (times × terms) is evaluated point by point
 LEAF_POINTS = 256  # a span this short that intervals cannot prove is evaluated point by point
 SPLIT = 16  # an unproven span is split into this many
-INTERVAL_COST = 40
-CHECK_WORK = 60_000_000
+WAVE_SPANS = 4096  # spans bounded at once, the earliest first
+INTERVAL_COST = 10
+WAVE_COST = 64  # spans' worth of work a wave costs however few it bounds (NumPy's per-call overhead)
+CHECK_WORK = 100_000_000
 
 
 class CheckBudget:
@@ -135,17 +137,26 @@ class Expression:
           ExpressionError: a value is not finite (for example log of a negative number).
         """
         t = np.asarray(t, dtype=float)
+        jet, bad = self._jet(t)
+        if bad is not None:
+            raise self._not_finite(*bad)
+        return jet
+
+    def _jet(self, t: np.ndarray) -> tuple[Jet, tuple[float, int] | None]:
+        """The jet on ``t``, and (the first time, the order) where one of its values is not finite."""
         with np.errstate(all="ignore"):
             jet = tuple(np.broadcast_to(np.asarray(a, dtype=float), t.shape) for a in self._node(t))
+        first: tuple[int, int] | None = None
         for order, values in enumerate(jet):
-            bad = ~np.isfinite(values)
-            if bad.any():
-                what = ("value", "first derivative", "second derivative")[order]
-                raise ExpressionError(
-                    f"{_short(self.text)}: {what} is not finite at t = {t[bad][0]:.6g} s; "
-                    "keep the expression defined and bounded over the whole run"
-                )
-        return jet  # type: ignore[return-value]
+            bad = np.flatnonzero(~np.isfinite(values))
+            if len(bad) and (first is None or bad[0] < first[0]):
+                first = (int(bad[0]), order)
+        return jet, (float(t[first[0]]), first[1]) if first is not None else None  # type: ignore[return-value]
+
+    def _not_finite(self, time: float, order: int) -> ExpressionError:
+        what = ("value", "first derivative", "second derivative")[order]
+        return ExpressionError(f"{_short(self.text)}: {what} is not finite at t = {time:.6g} s; "
+                               "keep the expression defined and bounded over the whole run")  # fmt: skip
 
     def value(self, t: np.ndarray) -> np.ndarray:
         """Evaluate the value only, shape of ``t``."""
@@ -171,9 +182,10 @@ class Expression:
     def check_finite(self, first: int, stop: int, step: float, budget: CheckBudget | None = None) -> None:
         """Check that value and derivatives are finite at every time ``k·step``, ``first ≤ k < stop``.
 
-        A grid of few points is evaluated whole. A longer one is split into spans whose interval
-        bounds (:meth:`bounds`) prove them finite; a span they cannot prove is split again, down to
-        :data:`LEAF_POINTS` points, which are evaluated point by point, earliest first.
+        A grid of few points is evaluated whole. A longer one is split into spans, earliest first, whose
+        interval bounds (:meth:`bounds`) prove them finite; a span they cannot prove is split again,
+        down to :data:`LEAF_POINTS` points, which are evaluated point by point. Once a point is found
+        not finite, only the spans before it are looked at further, so the error names the first one.
 
         Args:
           first, stop: the grid's indices.
@@ -193,36 +205,36 @@ class Expression:
             for start in range(first, stop, 200_000):  # chunks bound the memory
                 self.evaluate(np.arange(start, min(stop, start + 200_000)) * step)
             return
-        leaves = self._unproven(first, stop, step, budget)
-        order = np.argsort(leaves[:, 0], kind="stable")
-        batch: list[np.ndarray] = []
-        queued = 0
-        for a, b in leaves[order]:
-            batch.append(np.arange(a, b))
-            queued += b - a
-            if queued >= 65_536:
-                self._evaluate_points(np.concatenate(batch), step, budget)
-                batch, queued = [], 0
-        if batch:
-            self._evaluate_points(np.concatenate(batch), step, budget)
-
-    def _unproven(self, first: int, stop: int, step: float, budget: CheckBudget) -> np.ndarray:
-        """The spans, shape (m, 2) of [start, stop) indices, that interval bounds could not prove finite."""
-        spans = np.array([[first, stop]], dtype=np.int64)
-        leaves = []
+        spans = np.array([[first, stop]], dtype=np.int64)  # sorted by start, disjoint
+        worst: tuple[int, float, int] | None = None  # (tick, time, order) of the earliest bad point found
         while len(spans):
-            budget.spend(len(spans) * self.size * INTERVAL_COST, self)
-            low, high = self.bounds(spans[:, 0] * step, (spans[:, 1] - 1) * step)
-            unproven = ~(np.isfinite(low).all(axis=0) & np.isfinite(high).all(axis=0))
-            spans = spans[unproven]
-            small = spans[:, 1] - spans[:, 0] <= LEAF_POINTS
-            leaves.append(spans[small])
-            spans = _split(spans[~small], SPLIT)
-        return np.concatenate(leaves) if leaves else np.zeros((0, 2), dtype=np.int64)
+            batch, spans = spans[:WAVE_SPANS], spans[WAVE_SPANS:]
+            budget.spend(max(len(batch), WAVE_COST) * self.size * INTERVAL_COST, self)
+            low, high = self.bounds(batch[:, 0] * step, (batch[:, 1] - 1) * step)
+            batch = batch[~(np.isfinite(low).all(axis=0) & np.isfinite(high).all(axis=0))]
+            small = batch[:, 1] - batch[:, 0] <= LEAF_POINTS
+            found = self._first_bad_point(batch[small], step, budget)
+            if found is not None and (worst is None or found[0] < worst[0]):
+                worst = found
+            spans = np.concatenate([_split(batch[~small], SPLIT), spans])  # the children come before the rest
+            if worst is not None:
+                spans = spans[spans[:, 0] < worst[0]]
+        if worst is not None:
+            raise self._not_finite(worst[1], worst[2])
 
-    def _evaluate_points(self, ticks: np.ndarray, step: float, budget: CheckBudget) -> None:
-        budget.spend(len(ticks) * self.size, self)
-        self.evaluate(ticks * step)
+    def _first_bad_point(self, leaves: np.ndarray, step: float, budget: CheckBudget) -> tuple[int, float, int] | None:
+        """Evaluate short spans (sorted, disjoint) point by point: (tick, time, order) of the first bad one."""
+        if not len(leaves):
+            return None
+        ticks = np.concatenate([np.arange(a, b) for a, b in leaves])
+        for start in range(0, len(ticks), 65_536):
+            part = ticks[start : start + 65_536]
+            budget.spend(len(part) * self.size, self)
+            _, bad = self._jet(part * step)
+            if bad is not None:
+                index = int(np.searchsorted(part * step, bad[0]))
+                return int(part[min(index, len(part) - 1)]), bad[0], bad[1]
+        return None
 
 
 @functools.lru_cache(maxsize=4096)
