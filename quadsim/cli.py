@@ -112,7 +112,7 @@ def _video_flags(parser: argparse.ArgumentParser) -> None:
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point; returns the exit code (0 ok, 1 a run failed or missed a bound, 2 bad input)."""
     args = build_parser().parse_args(argv)
-    from quadsim.errors import QuadsimError, RecordingError, RenderError
+    from quadsim.errors import QuadsimError, RecordingError, RenderError, one_line
 
     try:
         if args.command == "run":
@@ -136,10 +136,10 @@ def main(argv: Sequence[str] | None = None) -> int:
         os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
         return EXIT_OK
     except (RenderError, RecordingError) as exc:  # the machine, not the input; the message says what to do
-        print(f"quadsim: error: {exc}", file=sys.stderr)
+        print(f"quadsim: error: {one_line(str(exc))}", file=sys.stderr)
         return EXIT_FAILED
     except QuadsimError as exc:
-        print(f"quadsim: error: {exc}", file=sys.stderr)
+        print(f"quadsim: error: {one_line(str(exc))}", file=sys.stderr)
         return EXIT_BAD_INPUT
 
 

@@ -70,6 +70,7 @@ CASES = {
     "end = 1e308": ('[[disturbance]]\nkind = "force"\nx = "1"\nstart = 0.5\nend = 1e308\n', [], None),
     "mass = 1e-300": ("", ["plant.mass=1e-300"], "plant.mass"),
     "inertia beyond the triangle inequality": ("", ["plant.inertia=[1, 1, 3]"], "plant.inertia"),
+    "inertia beyond it by 1e-13": ("", ["plant.inertia=[0.5, 0.5, 1.0000000000001]"], "plant.inertia"),
     "hold = 1e-300": ('[[disturbance]]\nkind = "random-force"\nsigma = 1\nhold = 1e-300\n', [],
                       "disturbance.0.hold"),
     "a gain of 1e300": ("", ["controllers.pd.attitude_kp=1e300"], "controllers.pd.attitude_kp"),
@@ -257,11 +258,18 @@ def _costly_file(folder: Path, tan: bool = False) -> Path:
 def test_check_of_a_costly_file_takes_seconds_not_minutes(tmp_path, tan):
     path = _costly_file(tmp_path, tan)
     assert 2000 < len(path.read_text()) < 3500
-    start = time.perf_counter()
+    import resource
+
+    def cpu() -> float:
+        usage = resource.getrusage(resource.RUSAGE_CHILDREN)
+        return usage.ru_utime + usage.ru_stime
+
+    # CPU time: the 2-core machines this runs on are shared, and their wall clock is anybody's
+    start, wall = cpu(), time.perf_counter()
     result = subprocess.run([sys.executable, "-m", "quadsim", "check", str(path)], capture_output=True, text=True,
-                            timeout=60)  # fmt: skip
-    elapsed = time.perf_counter() - start
-    assert elapsed < 5.0, f"quadsim check took {elapsed:.1f} s"
+                            timeout=120)  # fmt: skip
+    elapsed, wall = cpu() - start, time.perf_counter() - wall
+    assert elapsed < 5.0, f"quadsim check took {elapsed:.1f} s of CPU ({wall:.1f} s)"
     if not tan:
         assert result.returncode == 0 and "ok (costly, 3600 s" in result.stdout, result.stderr
     else:  # ok, or refused as too costly to prove: never a long wait
@@ -287,7 +295,8 @@ KEYS = ["duration", "timestep", "control_period", "seed", "vehicle", "name", "de
 VALUES = ["0", "-1", "1", "2.5", "1e-300", "1e-5", "1e300", "1e308", "-1e308", "inf", "-inf", "nan", "3600",
           "true", '""', '"pd"', '"x500"', '"motors"', '"ideal"', '"diverged"', '"sin(t)"', '"1/(t - 0.01)"',
           '"log(t)"', '"t**t"', '"tan(t)"', '"9**9**9"', '"' + "t+" * 300 + 't"', '"\\u001b[31m"', '"a\\nb"',
-          "[]", "[1, 2]", "[1, 2, 3]", "[0.001, 1, 1]", '["pd", "pd"]', '["pd"]', '["lqr"]', "{}", "[[1, 2, 3, 4]]",
+          "[]", "[1, 2]", "[1, 2, 3]", "[0.001, 1, 1]", "[0.5, 0.5, 1.0000000000001]", "[1e-9, 1e-9, 1e-9]",
+          "1.0001e-4", '["pd", "pd"]', '["pd"]', '["lqr"]', "{}", "[[1, 2, 3, 4]]",
           '{ kind = "force", x = "1" }', "[" * 40 + "]" * 40, "cos(t)", "a=b", "1\n2", "[1, 2", "\x00"]  # fmt: skip
 NUMBERS = (
     st.floats(allow_nan=True, allow_infinity=True)

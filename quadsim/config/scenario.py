@@ -834,7 +834,7 @@ def _plant(value: Any, timestep: float) -> tuple[str, str, PlantOverrides]:
         if not all(v >= 1e-9 for v in values["inertia"]):
             raise ConfigError("every principal inertia must be at least 1e-9 kg·m²", field="plant.inertia")
         a, b, c = values["inertia"]
-        if a + b < c * (1 - 1e-12) or a + c < b * (1 - 1e-12) or b + c < a * (1 - 1e-12):
+        if a + b < c or a + c < b or b + c < a:  # exactly as MuJoCo compiles it: no tolerance either way
             raise ConfigError("no rigid body has this inertia: each principal moment must be at most the sum of "
                               "the other two (triangle inequality)", field="plant.inertia")  # fmt: skip
     for name in ("translational_drag", "rotational_drag"):

@@ -37,7 +37,7 @@ MAX_CONSTANT_EXPONENT = 64.0
 
 # The finiteness check (Expression.check_finite). Work is counted in terms × times evaluated (about
 # 3–12 ns each here); an interval evaluation of a span costs about INTERVAL_COST point evaluations.
-# CHECK_WORK, the work one scenario may take, keeps `quadsim check` of any file within about 1.5 s.
+# CHECK_WORK, the work one scenario may take, keeps `quadsim check` of any file within about 1 s of CPU.
 DIRECT_WORK = 4_000_000  # a grid this small (times × terms) is evaluated point by point
 LEAF_POINTS = 256  # a span this short that intervals cannot prove is evaluated point by point
 SPLIT = 16  # an unproven span is split into this many
