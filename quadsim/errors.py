@@ -78,3 +78,43 @@ class RecordingError(QuadsimError, RuntimeError):
 
 class ViewerUnreachable(QuadsimError, RuntimeError):
     """No Rerun viewer could be reached for live streaming; the message says where quadsim looked."""
+
+
+class OutputError(QuadsimError, OSError):
+    """An output could not be written (a full disk, a lost mount); the message names the path.
+
+    Nothing half-written is left behind: the folder keeps what it held before.
+    """
+
+
+class ResultFileError(QuadsimError, ValueError):
+    """A ``result.npz`` (or its folder) is unreadable, not quadsim's, or mixes two runs; the message says which."""
+
+
+class Interrupted(BaseException):
+    """SIGINT or SIGTERM arrived; raised in the main thread so that every clean-up runs.
+
+    A ``BaseException``, like ``KeyboardInterrupt``, so that ``except Exception`` does not swallow it.
+
+    Args:
+      signum: the signal's number.
+    """
+
+    def __init__(self, signum: int):
+        self.signum = signum
+        super().__init__(signum)
+
+    @property
+    def exit_code(self) -> int:
+        """128 + the signal's number (130 for SIGINT, 143 for SIGTERM), as a shell reports it."""
+        return 128 + self.signum
+
+    @property
+    def name(self) -> str:
+        """SIGINT, SIGTERM, ..."""
+        import signal
+
+        try:
+            return signal.Signals(self.signum).name
+        except ValueError:
+            return f"signal {self.signum}"
