@@ -106,13 +106,23 @@ def run_variants(scenario: str | Path, variants: Sequence[Variant], overrides: S
             runs.append(_run_one(job))
             report(runs[-1])
     else:
+        from quadsim.lifecycle import become_child
+
         method = "fork" if "fork" in multiprocessing.get_all_start_methods() else "spawn"
-        with ProcessPoolExecutor(workers, mp_context=multiprocessing.get_context(method)) as pool:
-            futures = {pool.submit(_run_one, job): i for i, job in enumerate(jobs)}
-            results: list[VariantRun | None] = [None] * len(jobs)
-            for future in as_completed(futures):
-                results[futures[future]] = future.result()
-                report(results[futures[future]])
+        # The workers die with this process and leave Ctrl-C to it (see quadsim.lifecycle).
+        with ProcessPoolExecutor(workers, mp_context=multiprocessing.get_context(method), initializer=become_child,
+                                 initargs=(os.getpid(),)) as pool:  # fmt: skip
+            try:
+                futures = {pool.submit(_run_one, job): i for i, job in enumerate(jobs)}
+                results: list[VariantRun | None] = [None] * len(jobs)
+                for future in as_completed(futures):
+                    results[futures[future]] = future.result()
+                    report(results[futures[future]])
+            except BaseException:  # an error or an interrupt: end the workers now, not after every queued run
+                pool.shutdown(wait=False, cancel_futures=True)
+                for process in list(getattr(pool, "_processes", {}).values()):
+                    process.terminate()
+                raise
         runs = [r for r in results if r is not None]
     return _judge(runs, scenarios)
 

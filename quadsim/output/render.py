@@ -425,7 +425,10 @@ class _Segment:
     views: list[CameraView] | None  # per frame; None: the MJCF camera's own pose
 
 
-def _render_segment(segment: _Segment, progress) -> None:
+def _render_segment(segment: _Segment, progress, parent_pid: int) -> None:
+    from quadsim.lifecycle import become_child
+
+    become_child(parent_pid)  # dies with the parent; Ctrl-C is the parent's to handle
     import imageio.v2 as imageio
     import mujoco
 
@@ -502,8 +505,6 @@ def export_video(result, scene: Path, output: Path, settings: VideoSettings, *, 
 
 def _render_in_workers(context, result, scene, output, settings, backend, ticks, qpos, trails, captions, rotor_thrust,
                        reference, workers, show_progress, views) -> int:  # fmt: skip
-    from tqdm import tqdm
-
     n = len(ticks)
     bounds = np.linspace(0, n, workers + 1).astype(int)
     with tempfile.TemporaryDirectory(prefix="quadsim-video-", dir=output.parent) as tmp:
@@ -514,21 +515,17 @@ def _render_in_workers(context, result, scene, output, settings, backend, ticks,
             a, b = bounds[i], bounds[i + 1]
             segment = _Segment(str(scene), settings, qpos[a:b], trails[a:b], captions[a:b], rotor_thrust[a:b],
                                reference, parts[i], backend, views[a:b] if views is not None else None)  # fmt: skip
-            process = context.Process(target=_render_segment, args=(segment, progress), daemon=True)
+            process = context.Process(target=_render_segment, args=(segment, progress, os.getpid()), daemon=True)
             process.start()
             processes.append(process)
-        with tqdm(total=n, unit="frame", desc=f"rendering {output.name}", disable=not show_progress,
-                  file=sys.stderr, leave=False) as bar:  # fmt: skip
-            done = 0
-            while done < n:
-                try:
-                    done += progress.get(timeout=1.0)
-                    bar.update(1)
-                except Exception:  # queue.Empty: check that the workers are alive
-                    if any(p.exitcode not in (None, 0) for p in processes):
-                        break
-                    if all(p.exitcode == 0 for p in processes):
-                        break
+        try:
+            _await_frames(processes, progress, n, output, show_progress)
+        except BaseException:  # an interrupt: the workers must not outlive this (nor write into a removed folder)
+            for process in processes:
+                process.terminate()
+            for process in processes:
+                process.join()
+            raise
         for process in processes:
             process.join()
         failed = [i for i, p in enumerate(processes) if p.exitcode != 0]
@@ -536,6 +533,24 @@ def _render_in_workers(context, result, scene, output, settings, backend, ticks,
             raise RenderError(f"video worker {failed[0]} failed (exit code {processes[failed[0]].exitcode})")
         _concatenate(parts, output, Path(tmp))
     return n
+
+
+def _await_frames(processes, progress, n: int, output: Path, show_progress: bool) -> None:
+    """Count the frames the workers report (the progress bar) until all are done or a worker failed."""
+    from tqdm import tqdm
+
+    with tqdm(total=n, unit="frame", desc=f"rendering {output.name}", disable=not show_progress,
+              file=sys.stderr, leave=False) as bar:  # fmt: skip
+        done = 0
+        while done < n:
+            try:
+                done += progress.get(timeout=1.0)
+                bar.update(1)
+            except Exception:  # queue.Empty: check that the workers are alive
+                if any(p.exitcode not in (None, 0) for p in processes):
+                    break
+                if all(p.exitcode == 0 for p in processes):
+                    break
 
 
 def _concatenate(parts: list[str], output: Path, tmp: Path) -> None:
