@@ -4,10 +4,23 @@ from __future__ import annotations
 
 import dataclasses
 import enum
+from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
+
+if TYPE_CHECKING:
+    from quadsim.sim.stored import StoredResult
+
+_VECTORS = {"position": 3, "velocity": 3, "quaternion": 4, "omega_body": 3, "euler": 3, "reference_position": 3,
+            "moment": 3, "desired_attitude": 3, "d_hat": 3, "sliding_position": 3, "sliding_attitude": 3,
+            "disturbance_angular_acceleration": 3, "disturbance_force": 3, "rotor_command": 4, "rotor_thrust": 4,
+            "achieved_moment": 3, "d_hat_position": 3, "wind": 3, "measured_position": 3, "measured_velocity": 3,
+            "measured_quaternion": 4, "measured_omega_body": 3, "measured_euler": 3}  # fmt: skip
+_SCALARS = ("time", "reference_yaw", "thrust", "achieved_thrust")
+_FLAG = "rotor_saturated"  # the one boolean column
 
 
 class Status(enum.Enum):
@@ -105,6 +118,24 @@ class SimResult:
         """Position minus reference, world, m, shape (n, 3)."""
         return self.position - self.reference_position
 
+    @property
+    def length(self) -> int:
+        """Number of ticks recorded."""
+        return len(self.time)
+
+    def rows(self, start: int, stop: int) -> SimResult:
+        """Ticks ``start`` … ``stop − 1`` (views of these arrays, not copies)."""
+        return dataclasses.replace(self, **{name: getattr(self, name)[start:stop] for name in COLUMNS})
+
+    def chunks(self, size: int) -> Iterator[SimResult]:
+        """The record in consecutive pieces of ``size`` ticks (the last may be shorter; none if empty).
+
+        The same as :meth:`quadsim.sim.stored.StoredResult.chunks`, so that a consumer (the
+        recording writer) reads a run in memory and a run on disk alike.
+        """
+        for start in range(0, self.length, size):
+            yield self.rows(start, min(start + size, self.length))
+
     def save(self, path: Path) -> None:
         """Write the run to an ``.npz`` file."""
         arrays = {}
@@ -135,6 +166,16 @@ class SimResult:
         return cls(**kwargs)
 
 
+#: Each array field of :class:`SimResult`: its shape per tick and its dtype, the layout of ``result.npz``.
+COLUMNS: dict[str, tuple[tuple[int, ...], np.dtype]] = {
+    f.name: ((_VECTORS[f.name],) if f.name in _VECTORS else (), np.dtype(bool if f.name == _FLAG else float))
+    for f in dataclasses.fields(SimResult)
+    if f.name in _VECTORS or f.name in _SCALARS or f.name == _FLAG
+}
+#: Bytes of ``result.npz`` per tick recorded.
+ROW_BYTES = sum(int(np.prod(shape, dtype=int)) * dtype.itemsize for shape, dtype in COLUMNS.values())
+
+
 @dataclass(frozen=True)
 class RunRecord:
     """What a recording shows of a finished run: the record plus its scores and provenance.
@@ -153,9 +194,13 @@ class RunRecord:
       expectations: (metric, the bound in words such as ``≤ 0.02``, value, ok) per ``[expect]`` bound.
       gains: gain name → value.
       versions: one line of package versions.
+      run_id: the id its run folder's files carry (None for a run that has no folder).
+
+    ``result`` is a :class:`SimResult` in memory, or a
+    :class:`quadsim.sim.stored.StoredResult` (a ``result.npz`` read a piece at a time).
     """
 
-    result: SimResult
+    result: SimResult | StoredResult
     controller: str
     scenario: str
     description: str
@@ -166,3 +211,4 @@ class RunRecord:
     expectations: tuple[tuple[str, str, float | None, bool], ...]
     gains: dict
     versions: str
+    run_id: str | None = None
