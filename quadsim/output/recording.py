@@ -1,26 +1,36 @@
-"""Rerun recordings of runs: whole signals sent as columns, an embedded blueprint, live streaming.
+"""Rerun recordings of runs: signals sent as columns, piece by piece, an embedded blueprint, live streaming.
 
-Everything is logged with ``send_columns`` (one call per signal) on the ``sim_time``
-timeline, so recording a 12 s run at 1 kHz costs a few hundredths of a second.
+Everything is logged with ``send_columns`` (one call per signal and piece of
+:data:`RECORD_CHUNK` ticks) on the ``sim_time`` timeline, so recording a 12 s run at 1 kHz
+costs a few hundredths of a second, and an hour's run is written in bounded memory: a run is
+read a piece at a time (from memory or from its ``result.npz``) and each piece is flushed to
+the file before the next is read.
 """
 
 from __future__ import annotations
 
+import contextlib
 import os
 import re
 import socket
+import tempfile
+import threading
 import time
 from collections.abc import Sequence
+from dataclasses import dataclass
 from pathlib import Path
+from types import TracebackType
 from urllib.parse import urlparse
 
 import numpy as np
 import rerun as rr
 
 from quadsim.errors import ViewerUnreachable
+from quadsim.files import replace_file, temporary_path
 from quadsim.output import blueprint as bp
 from quadsim.rotations import quat_to_matrix_array, wxyz_to_xyzw
 from quadsim.sim.results import RunRecord, SimResult
+from quadsim.sim.stored import StoredResult
 
 APPLICATION_ID = "quadsim"
 ARM_LENGTH = 0.2  # m, the vehicle's visual arms (assets/quadcopter)
@@ -31,6 +41,11 @@ LIVE_FLUSH_TIMEOUT = 10.0  # s a live viewer gets to take the end of the stream
 SPAWN_GRACE = 1.5  # s a spawned viewer must stay up after it first answers (it binds before opening a window)
 SERIES_WIDTH = 1.5  # px
 COMMAND_WIDTH = 4.0  # px: a command is a light band beneath the line of what was produced
+RECORD_CHUNK = 50_000  # ticks logged and flushed at a time: bounds the writer's memory (about 100 MB)
+PATH_STRIDE = 10  # every 10th tick of the flown and reference paths drawn in 3-D
+DRAIN_TIMEOUT = 60.0  # s Rerun gets to close its file once the recording is done
+
+AnyResult = SimResult | StoredResult
 
 
 def _times(time_s: np.ndarray) -> list[rr.TimeColumn]:
@@ -101,7 +116,65 @@ def run_series(result: SimResult) -> set[str]:
     Decided on the run's values (not on the controller's name), so that a plug-in controller is
     treated alike: an entity whose own series are never finite is left out.
     """
-    return {entity for entity, values in _signals(result).items() if len(values) == 0 or np.isfinite(values).any()}
+    return set(survey(result).entities)
+
+
+@dataclass(frozen=True)
+class RunSurvey:
+    """What a recording needs to know of a whole run before it logs the run piece by piece.
+
+    Attributes:
+      entities: the plot entities whose series are finite somewhere (see :func:`run_series`).
+      force: whether a force was injected at any tick (the arrow is drawn for every tick then).
+      moment: whether an angular-acceleration disturbance was injected at any tick.
+      low, high: the corners of the box of every finite flown and reference point, m, shape (3,).
+      path: every :data:`PATH_STRIDE`-th flown position, m, shape (k, 3).
+      reference_path: the reference at the same ticks, m, shape (k, 3).
+    """
+
+    entities: frozenset[str]
+    force: bool
+    moment: bool
+    low: np.ndarray
+    high: np.ndarray
+    path: np.ndarray
+    reference_path: np.ndarray
+
+
+def survey(result: AnyResult) -> RunSurvey:
+    """One pass over a run (in memory, or its ``result.npz`` a piece at a time): see :class:`RunSurvey`."""
+    entities: set[str] = set()
+    force = moment = False
+    low, high = np.full(3, np.inf), np.full(3, -np.inf)
+    paths, references = [], []
+    start = 0
+    for piece in result.chunks(RECORD_CHUNK):
+        for entity, values in _signals(piece).items():
+            if entity not in entities and np.isfinite(values).any():
+                entities.add(entity)
+        force = force or bool(np.any(piece.disturbance_force))
+        moment = moment or bool(np.any(piece.disturbance_angular_acceleration))
+        points = np.concatenate([piece.position, piece.reference_position])
+        points = points[np.isfinite(points).all(axis=1)]
+        if len(points):
+            low, high = np.minimum(low, points.min(axis=0)), np.maximum(high, points.max(axis=0))
+        every = slice((-start) % PATH_STRIDE, None, PATH_STRIDE)  # the global ticks 0, 10, 20, ...
+        paths.append(piece.position[every])
+        references.append(piece.reference_position[every])
+        start += piece.length
+    if result.length == 0:  # nothing recorded: every series counts as present (it has no values to hide)
+        entities = set(_signals(_empty()))
+    return RunSurvey(frozenset(entities), force, moment, low, high,
+                     np.concatenate(paths) if paths else np.zeros((0, 3)),
+                     np.concatenate(references) if references else np.zeros((0, 3)))  # fmt: skip
+
+
+def _empty() -> SimResult:
+    from quadsim.sim.results import COLUMNS, Status
+
+    arrays = {name: np.zeros((0, *shape), dtype=dtype) for name, (shape, dtype) in COLUMNS.items()}
+    return SimResult(scenario="", controller="", status=Status.COMPLETED, reason=None, end_time=0.0,
+                     control_period=1.0, **arrays)  # fmt: skip
 
 
 def _style(plot: bp.Plot, controller: str, index: int, compare: bool) -> tuple[list[str], list, list[float]]:
@@ -148,8 +221,15 @@ def log_run_styles(rec: rr.RecordingStream, controller: str, index: int, compare
 
 
 def log_run_columns(rec: rr.RecordingStream, result: SimResult, controller: str, compare: bool,
-                    entities: set[str] | None = None) -> None:  # fmt: skip
-    """Every signal of one run (only ``entities``, if given) as columns, plus its pose, path and disturbance arrows."""
+                    entities: set[str] | frozenset[str] | None = None,
+                    arrows: tuple[bool, bool] | None = None) -> None:  # fmt: skip
+    """Every signal of one run or piece of a run (only ``entities``, if given) as columns, plus its pose, path
+    and disturbance arrows.
+
+    ``arrows`` says whether the run has a force and an angular-acceleration disturbance anywhere
+    (from :func:`survey`), so that every piece of the run draws the arrows alike; without it a
+    piece decides from its own values (live streaming, where the rest is not known yet).
+    """
     prefix = bp.run_prefix(controller, compare)
     t = result.time
     reference = _reference_signals(result)
@@ -165,13 +245,16 @@ def log_run_columns(rec: rr.RecordingStream, result: SimResult, controller: str,
         indexes=_times(t),
         columns=rr.Transform3D.columns(translation=result.position, quaternion=wxyz_to_xyzw(result.quaternion)),
     )
-    if np.any(result.disturbance_force):
+    if arrows is None:
+        arrows = (bool(np.any(result.disturbance_force)), bool(np.any(result.disturbance_angular_acceleration)))
+    force, moment = arrows
+    if force:
         rec.send_columns(
             prefix + bp.FORCE_ARROW,
             indexes=_times(t),
             columns=rr.Arrows3D.columns(origins=result.position, vectors=result.disturbance_force * FORCE_ARROW_SCALE),
         )
-    if np.any(result.disturbance_angular_acceleration):
+    if moment:
         world = np.einsum(
             "nij,nj->ni", quat_to_matrix_array(result.quaternion), result.disturbance_angular_acceleration
         )
@@ -182,10 +265,12 @@ def log_run_columns(rec: rr.RecordingStream, result: SimResult, controller: str,
         )
 
 
-def log_references(rec: rr.RecordingStream, result: SimResult) -> None:
-    """The series every run of a comparison shares, once, in grey under ``reference/``."""
+def log_references(rec: rr.RecordingStream, result: SimResult, styles: bool = True) -> None:
+    """The series every run of a comparison shares, once, in grey under ``reference/`` (``styles``: also their
+    names and colours, which the first piece of a run sends)."""
     for entity, values in _reference_signals(result).items():
-        _series_style(rec, "reference/" + entity, _plots()[entity].reference, [bp.REFERENCE_COLOR])
+        if styles:
+            _series_style(rec, "reference/" + entity, _plots()[entity].reference, [bp.REFERENCE_COLOR])
         _scalars(rec, "reference/" + entity, result.time, values)
 
 
@@ -205,33 +290,33 @@ def _log_vehicle_geometry(rec: rr.RecordingStream, path: str, color) -> None:
 FLOOR_Z = -0.5  # m, the floor of assets/quadcopter/scene.xml
 
 
-def flight_bounds(results: Sequence[SimResult]) -> np.ndarray:
+def flight_bounds(results: Sequence[AnyResult], surveys: Sequence[RunSurvey] | None = None) -> np.ndarray:
     """Bounding box of every flown and reference point and the floor, world frame, m, shape (2, 3)."""
-    points = np.concatenate([np.concatenate([r.position, r.reference_position]) for r in results])
-    points = points[np.isfinite(points).all(axis=1)]
-    if len(points) == 0:
-        points = np.zeros((1, 3))
-    low, high = points.min(axis=0), points.max(axis=0)
+    surveys = surveys if surveys is not None else [survey(r) for r in results]
+    low = np.min([s.low for s in surveys], axis=0) if surveys else np.full(3, np.inf)
+    high = np.max([s.high for s in surveys], axis=0) if surveys else np.full(3, -np.inf)
+    if not np.isfinite(low).all():  # no finite point at all
+        low, high = np.zeros(3), np.zeros(3)
     low[2] = min(low[2], FLOOR_Z)
     return np.array([low, high])
 
 
-def log_scene(rec: rr.RecordingStream, results: Sequence[SimResult], compare: bool, controllers: Sequence[str]) -> None:
-    """Floor, reference path and flown paths, all static."""
+def log_scene(rec: rr.RecordingStream, results: Sequence[AnyResult], compare: bool, controllers: Sequence[str],
+              surveys: Sequence[RunSurvey] | None = None) -> None:  # fmt: skip
+    """Floor, reference path and flown paths, all static (``surveys``: of ``results``, if already made)."""
+    surveys = surveys if surveys is not None else [survey(r) for r in results]
     rec.log(bp.WORLD, rr.ViewCoordinates.RIGHT_HAND_Z_UP, static=True)
-    low, high = flight_bounds(results)
+    low, high = flight_bounds(results, surveys)
     center = (low + high) / 2
     half = np.maximum((high - low) / 2 + 1.0, 1.0)
     floor = rr.Boxes3D(centers=[[center[0], center[1], FLOOR_Z - 0.005]], half_sizes=[[half[0], half[1], 0.005]],
                        colors=[[90, 110, 130, 120]], fill_mode="solid")  # fmt: skip
     rec.log(bp.FLOOR, floor, static=True)
-    reference = results[0].reference_position
-    rec.log(
-        bp.REFERENCE_PATH, rr.LineStrips3D([reference[::10]], colors=[bp.REFERENCE_COLOR], radii=0.012), static=True
-    )
-    for i, (result, controller) in enumerate(zip(results, controllers)):
+    reference = surveys[0].reference_path
+    rec.log(bp.REFERENCE_PATH, rr.LineStrips3D([reference], colors=[bp.REFERENCE_COLOR], radii=0.012), static=True)
+    for i, (s, controller) in enumerate(zip(surveys, controllers)):
         rec.log(bp.run_prefix(controller, compare) + bp.FLOWN_PATH,
-                rr.LineStrips3D([result.position[::10]], colors=[bp.PALETTE[i % len(bp.PALETTE)]], radii=0.01),
+                rr.LineStrips3D([s.path], colors=[bp.PALETTE[i % len(bp.PALETTE)]], radii=0.01),
                 static=True)  # fmt: skip
 
 
@@ -289,29 +374,143 @@ def _new_stream(name: str) -> rr.RecordingStream:
 def write_recording(path: Path, records: Sequence[RunRecord], *, compare: bool) -> None:
     """Write a ``.rrd`` with every run, a static scene, a run document and the blueprint.
 
+    Each run is read and logged :data:`RECORD_CHUNK` ticks at a time and each piece flushed to
+    the file before the next, so memory stays bounded for a run of any length (its ``result``
+    may be a :class:`~quadsim.sim.stored.StoredResult` on disk).
+
     Args:
-      path: output file; written through a temporary file and renamed.
+      path: output file; written through a private temporary file and renamed.
       records: the runs (one, or several for a comparison).
       compare: put each run under its controller's prefix so that plots overlay.
+
+    Raises:
+      OSError: the file could not be written (a full disk: ``errno.ENOSPC``), reported as soon as
+        a write fails; no partial file is left.
     """
     controllers = [r.controller for r in records]
     results = [r.result for r in records]
-    rec = _new_stream(f"{records[0].scenario}:{'+'.join(controllers)}:{time.time_ns()}")
-    tmp = path.with_name(f".{path.name}.tmp")
-    rec.save(tmp, default_blueprint=bp.build_blueprint(controllers, compare, flight_bounds(results)))
-    try:
-        log_scene(rec, results, compare, controllers)
-        for i, r in enumerate(records):
-            entities = run_series(r.result)
-            log_run_styles(rec, r.controller, i, compare, entities)
-            log_run_columns(rec, r.result, r.controller, compare, entities)
-        if compare:
-            log_references(rec, records[0].result)
-        rec.log(bp.INFO, rr.TextDocument(info_markdown(records), media_type=rr.MediaType.MARKDOWN), static=True)
-    finally:
+    surveys = [survey(r) for r in results]
+    single_id = records[0].run_id if len(records) == 1 else None
+    rec = _new_stream(single_id or f"{records[0].scenario}:{'+'.join(controllers)}:{time.time_ns()}")
+    with _RrdFile(Path(path)) as sink:
+        blueprint = bp.build_blueprint(controllers, compare, flight_bounds(results, surveys))
+        rec.save(sink.target, default_blueprint=blueprint)
+        try:
+            log_scene(rec, results, compare, controllers, surveys)
+            for i, (r, s) in enumerate(zip(records, surveys)):
+                log_run_styles(rec, r.controller, i, compare, set(s.entities))
+                for piece in r.result.chunks(RECORD_CHUNK):
+                    log_run_columns(rec, piece, r.controller, compare, s.entities, arrows=(s.force, s.moment))
+                    sink.pace(rec)
+            if compare:
+                for k, piece in enumerate(records[0].result.chunks(RECORD_CHUNK)):
+                    log_references(rec, piece, styles=k == 0)
+                    sink.pace(rec)
+            rec.log(bp.INFO, rr.TextDocument(info_markdown(records), media_type=rr.MediaType.MARKDOWN), static=True)
+        finally:
+            rec.flush()
+            rec.disconnect()
+
+
+class _RrdFile:
+    """The file a recording goes to, written by this process rather than by Rerun's own file sink.
+
+    Rerun writes into a FIFO that a thread copies to a private temporary file, renamed onto the
+    path at the end. Rerun's file sink, given a full disk, logs an error and its flush then waits
+    for ever; here a failed write is seen at the next :meth:`pace` (within one piece of the run),
+    the FIFO is drained on so that Rerun never blocks, and no partial file is left. Where FIFOs
+    cannot be made (Windows, some network file systems) Rerun writes the temporary file itself.
+    """
+
+    def __init__(self, path: Path):
+        self.path = path
+        self.tmp = temporary_path(path)
+        self.error: BaseException | None = None
+        self._fifo: Path | None = None
+        self._fifo_dir: str | None = None
+        self._reader = self._keeper = -1
+        self._thread: threading.Thread | None = None
+
+    @property
+    def target(self) -> str:
+        """What Rerun's sink is to open."""
+        return str(self._fifo or self.tmp)
+
+    def __enter__(self) -> _RrdFile:
+        if hasattr(os, "mkfifo"):
+            for fifo in (temporary_path(self.path, "fifo-"), None):
+                try:
+                    if fifo is None:  # the output's file system has no FIFOs: the system's temporary folder
+                        self._fifo_dir = tempfile.mkdtemp(prefix="quadsim-rrd-")
+                        fifo = Path(self._fifo_dir) / "rrd.fifo"
+                    os.mkfifo(fifo)
+                    self._fifo = fifo
+                    break
+                except OSError:
+                    continue
+        if self._fifo is not None:
+            # Our reader opens first (non-blocking, so it never waits for Rerun) and a writer end of
+            # our own keeps the FIFO from reading as ended before Rerun has opened it.
+            self._reader = os.open(self._fifo, os.O_RDONLY | os.O_NONBLOCK)
+            self._keeper = os.open(self._fifo, os.O_WRONLY | os.O_NONBLOCK)
+            os.set_blocking(self._reader, True)
+            self._thread = threading.Thread(target=self._drain, daemon=True, name="quadsim-rrd-writer")
+            self._thread.start()
+        return self
+
+    def _drain(self) -> None:
+        out = None
+        try:
+            out = open(self.tmp, "wb")  # noqa: SIM115
+        except OSError as exc:
+            self.error = exc
+        while True:
+            try:
+                block = os.read(self._reader, 1 << 20)
+            except OSError as exc:
+                self.error = self.error or exc
+                break
+            if not block:
+                break
+            if out is not None:
+                try:
+                    out.write(block)
+                except OSError as exc:  # keep reading (and dropping), so that Rerun never blocks
+                    self.error = exc
+                    with contextlib.suppress(OSError):
+                        out.close()
+                    out = None
+        if out is not None:
+            try:
+                out.close()
+            except OSError as exc:
+                self.error = exc
+
+    def pace(self, rec: rr.RecordingStream) -> None:
+        """Flush what was logged to the file (memory stays bounded); raise at once if a write failed."""
         rec.flush()
-        rec.disconnect()
-    os.replace(tmp, path)
+        if self.error is not None:
+            raise self.error
+
+    def __exit__(self, exc_type: type[BaseException] | None, exc: BaseException | None,
+                 tb: TracebackType | None) -> None:  # fmt: skip
+        try:
+            if self._thread is not None:
+                os.close(self._keeper)  # Rerun has closed its end (disconnect): the FIFO now ends
+                self._thread.join(DRAIN_TIMEOUT)
+                if self._thread.is_alive():
+                    self.error = self.error or TimeoutError(f"Rerun did not finish writing {self.path}")
+                os.close(self._reader)
+            if exc is None and self.error is not None:
+                raise self.error
+            if exc is None:
+                replace_file(self.tmp, self.path)
+        finally:
+            self.tmp.unlink(missing_ok=True)
+            if self._fifo is not None:
+                self._fifo.unlink(missing_ok=True)
+            if self._fifo_dir is not None:
+                os.rmdir(self._fifo_dir)
 
 
 # --------------------------------------------------------------------------------------
@@ -448,12 +647,15 @@ class LiveViewer:
         """Send the scene, the document and the comparison layout once the runs are done."""
         controllers = [r.controller for r in records]
         results = [r.result for r in records]
-        log_scene(self.rec, results, True, controllers)
+        surveys = [survey(r) for r in results]
+        log_scene(self.rec, results, True, controllers, surveys)
         if results:
-            log_references(self.rec, results[0])
+            step = max(1, round(1.0 / (LIVE_RATE * results[0].control_period)))
+            for k, piece in enumerate(results[0].chunks(RECORD_CHUNK * step)):
+                log_references(self.rec, _decimate(piece, step), styles=k == 0)
         self.rec.log(bp.INFO, rr.TextDocument(info_markdown(records), media_type=rr.MediaType.MARKDOWN),
                      static=True)  # fmt: skip
-        self.rec.send_blueprint(bp.build_blueprint(controllers, True, flight_bounds(results)))
+        self.rec.send_blueprint(bp.build_blueprint(controllers, True, flight_bounds(results, surveys)))
         self._flush()
 
     def _flush(self) -> None:
