@@ -287,22 +287,24 @@ def run(scenario: Any = "paper_table2", controllers: Sequence[ControllerLike] | 
       record: with ``out``, also write each run's ``run.rrd``.
 
     Raises:
-      ConfigError: bad scenario, override, controller, gain or relative bound (nothing runs).
+      ConfigError: bad scenario, override, controller, gain or relative bound, or an ``out`` that is a
+        file or cannot be written (nothing runs).
+      OutputError: a run folder could not be written (a full disk); none is left half-written.
     """
     from quadsim.app.runs import judge_outcomes, run_directory, run_scenario, write_outcome
 
     loaded, names = _prepare(scenario, controllers, set, allow_import)
+    if out is not None:  # checked before the runs, not after them
+        from quadsim.files import prepare_parent
+
+        prepare_parent(Path(out), flag="out")
     outcomes = judge_outcomes([run_scenario(loaded, name) for name in names])
     flights = []
     for o in outcomes:
         directory = None
         if out is not None:
             directory = run_directory(Path(out), loaded.name, o.controller)
-            write_outcome(o, directory)
-            if record:
-                from quadsim.output.recording import write_recording
-
-                write_recording(directory / "run.rrd", [o.record()], compare=False)
+            write_outcome(o, directory, record=record)
         r = o.result
         flights.append(Flight(loaded.name, o.controller, r.status.value, r.reason, o.ok, o.metrics,
                               tuple(o.expectations), r.time, series_of(r), r, directory))  # fmt: skip

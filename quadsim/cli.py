@@ -110,9 +110,24 @@ def _video_flags(parser: argparse.ArgumentParser) -> None:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    """Entry point; returns the exit code (0 ok, 1 a run failed or missed a bound, 2 bad input)."""
+    """Entry point; returns the exit code (0 ok, 1 a run failed or missed a bound, 2 bad input, 128 + the signal's
+    number when SIGINT, SIGTERM or SIGHUP interrupted it)."""
+    from quadsim.errors import Interrupted
+    from quadsim.lifecycle import interrupts_raise
+
+    try:
+        with interrupts_raise():
+            return _main(argv)
+    except (Interrupted, KeyboardInterrupt) as exc:  # a command without its own account of what it kept
+        code = exc.exit_code if isinstance(exc, Interrupted) else 130
+        name = exc.name if isinstance(exc, Interrupted) else "SIGINT"
+        print(f"quadsim: interrupted by {name}", file=sys.stderr)
+        return code
+
+
+def _main(argv: Sequence[str] | None) -> int:
     args = build_parser().parse_args(argv)
-    from quadsim.errors import QuadsimError, RecordingError, RenderError
+    from quadsim.errors import OutputError, QuadsimError, RecordingError, RenderError
 
     try:
         if args.command == "run":
@@ -135,7 +150,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     except BrokenPipeError:  # the output went into `head` or a pager that closed early
         os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
         return EXIT_OK
-    except (RenderError, RecordingError) as exc:  # the machine, not the input; the message says what to do
+    except (RenderError, RecordingError, OutputError) as exc:  # the machine, not the input; the message says what to do
         print(f"quadsim: error: {exc}", file=sys.stderr)
         return EXIT_FAILED
     except QuadsimError as exc:
@@ -144,76 +159,150 @@ def main(argv: Sequence[str] | None = None) -> int:
 
 
 def _run(args: argparse.Namespace) -> int:
-    from quadsim.app.runs import judge_outcomes, output_name, run_directory, run_scenario, write_outcome
+    from quadsim.errors import Interrupted
+
+    committed: list[Path] = []
+    try:
+        return _run_and_write(args, committed)
+    except Interrupted as exc:  # every temporary is gone and every child ended by now
+        kept = f"kept {', '.join(f'{d}/' for d in committed)} (complete); " if committed else ""
+        print(f"quadsim: interrupted by {exc.name}: {kept}no other run folder was written (each keeps the run it "
+              "held before)", file=sys.stderr)  # fmt: skip
+        return exc.exit_code
+
+
+def _run_and_write(args: argparse.Namespace, committed: list[Path]) -> int:
+    """``quadsim run``: every run folder is a transaction, committed once all its files are written.
+
+    The folders are opened (and ``--out`` checked) before anything runs; each run streams its
+    record into its folder's ``result.npz``; ``run.rrd`` and ``run.mp4`` are written into the
+    folder before it is moved into place. An error or an interrupt before the commit leaves
+    every folder as it was.
+    """
+    from quadsim.app.runs import judge_outcomes, output_name, run_directory, run_scenario, write_run_files
     from quadsim.config.scenario import load_scenario
-    from quadsim.errors import RecordingError, RenderError
+    from quadsim.errors import RecordingError
+    from quadsim.files import FileTransaction, FolderTransaction
     from quadsim.output.tables import outcomes_table
+    from quadsim.sim.stored import RecordSpool
 
     scenario = load_scenario(args.scenario, _with_plant(args), allow_import=_import_policy(args))
     names = _controller_names(args, scenario)
     settings = _video_settings(args, scenario) if args.video else None
     label = output_name(scenario, args.name)
-    live, live_error = _open_live_viewer(args)
-    outcomes, directories, failures = [], [], []
-    comparison = Path(args.out) / f"{label}__compare.rrd" if not args.no_record and len(names) > 1 else None
-    try:
-        with contextlib.ExitStack() as stack:
-            writer = None
-            if not args.no_record:
-                from quadsim.output.recorder import RecordingWriter
-
-                writer = stack.enter_context(RecordingWriter())
-            for index, name in enumerate(names):
-                listener = None
-                if live is not None:
-                    live.start(name, index)
-                    listener = lambda chunk, name=name: live.chunk(name, chunk)  # noqa: E731
-                outcomes.append(run_scenario(scenario, name, listener))
-            # Relative bounds (pd's RMSE ≥ 10 × eso-dsmc's) are judged once every controller has flown.
-            outcomes = judge_outcomes(outcomes)
-            for outcome in outcomes:
-                directory = run_directory(args.out, label, outcome.controller)
-                write_outcome(outcome, directory)
-                if writer is not None:
-                    writer.submit(directory / "run.rrd", outcome.record())
-                directories.append(directory)
-            if comparison is not None and writer is not None:
-                writer.submit_comparison(comparison)
-    except RecordingError as exc:  # every run is written; say so after the table, not instead of it
-        failures.append(str(exc))
-        comparison = None
-    if live is not None:
-        from quadsim.errors import ViewerUnreachable
-
+    out = Path(args.out)
+    comparison = out / f"{label}__compare.rrd" if not args.no_record and len(names) > 1 else None
+    outcomes, failures = [], []
+    live_error = None
+    compare_file = None
+    with contextlib.ExitStack() as stack:
+        # Opened before anything runs: a bad --out is one line now, not at the end of a long run.
+        folders = [stack.enter_context(FolderTransaction(run_directory(out, label, name))) for name in names]
+        compare_file = stack.enter_context(FileTransaction(comparison)) if comparison is not None else None
+        _check_space(out, scenario, len(names))
+        live, live_error = _open_live_viewer(args)
+        if live is not None:
+            stack.callback(live.close)
         try:
-            live.finish([o.record() for o in outcomes])
-        except ViewerUnreachable as exc:  # the files are written; the stream is what was lost
-            live_error = str(exc)
-            failures.append(live_error)
-        finally:
-            live.close()
-    print(_scenario_line(scenario))
-    print(outcomes_table(outcomes))
-    sys.stdout.flush()
-    if settings is not None:  # after the table, so that a machine without OpenGL still shows the results
-        from quadsim import assets
-        from quadsim.output.render import export_video
+            with contextlib.ExitStack() as recording:
+                writer = None
+                if not args.no_record:
+                    from quadsim.output.recorder import RecordingWriter
 
-        for outcome, directory in zip(outcomes, directories):
-            try:
-                export_video(outcome.result, assets.scene_path(scenario.vehicle), directory / "run.mp4", settings)
-            except RenderError as exc:
-                failures.append(f"{directory / 'run.mp4'}: {exc}")
-                break  # the next video would fail the same way
-    for directory in directories:
+                    writer = recording.enter_context(RecordingWriter())
+                for index, (name, folder) in enumerate(zip(names, folders)):
+                    listener = None
+                    if live is not None:
+                        live.start(name, index)
+                        listener = lambda chunk, name=name: live.chunk(name, chunk)  # noqa: E731
+                    spool = RecordSpool(folder.path("result.npz"), folder.run_id, str(folder.target / "result.npz"))
+                    outcomes.append(run_scenario(scenario, name, listener, stream_to=spool))
+                # Relative bounds (pd's RMSE ≥ 10 × eso-dsmc's) are judged once every controller has flown.
+                outcomes = judge_outcomes(outcomes)
+                for outcome, folder in zip(outcomes, folders):
+                    write_run_files(outcome, folder)
+                    if writer is not None:
+                        writer.submit(folder.path("run.rrd"), outcome.record(folder.run_id), folder.target / "run.rrd")
+                if compare_file is not None and writer is not None:
+                    writer.submit_comparison(compare_file.file, comparison)
+                if live is not None:
+                    live_error = _finish_live(live, outcomes, failures) or live_error
+                print(_scenario_line(scenario))
+                print(outcomes_table(outcomes))
+                sys.stdout.flush()
+                if settings is not None:  # after the table, so that a machine without OpenGL still shows the results
+                    _render_videos(scenario, outcomes, folders, settings, failures)
+        except RecordingError as exc:  # every run's other files are written; say so after the table
+            failures.append(str(exc))
+        for folder in folders:
+            folder.commit()
+            committed.append(folder.target)
+        if compare_file is not None and compare_file.file.is_file():
+            compare_file.commit()
+    for directory in committed:
         files = [name for name in _RUN_FILES if (directory / name).is_file()]
         print(f"wrote {directory}/ ({', '.join(files)})")
-    if comparison is not None and comparison.is_file():
+    if compare_file is not None and compare_file.committed:
         print(f"wrote {comparison} ({' and '.join(names) if len(names) == 2 else ', '.join(names)} overlaid)")
     for failure in failures:
         print(f"quadsim: error: {failure}", file=sys.stderr)
     ok = all(o.ok for o in outcomes) and not live_error and not failures
     return EXIT_OK if ok else EXIT_FAILED
+
+
+def _finish_live(live, outcomes, failures: list[str]) -> str | None:
+    """Send the end of the live stream; a viewer that went away is one failure line (the files are written)."""
+    from quadsim.errors import ViewerUnreachable
+
+    try:
+        live.finish([o.record() for o in outcomes])
+    except ViewerUnreachable as exc:
+        failures.append(str(exc))
+        return str(exc)
+    return None
+
+
+def _render_videos(scenario, outcomes, folders, settings, failures: list[str]) -> None:
+    """Each run's ``run.mp4`` into its folder before the commit; the first failure is one line, and the rest are
+    skipped (the next video would fail the same way)."""
+    from quadsim import assets
+    from quadsim.errors import RenderError
+    from quadsim.output.render import export_video
+    from quadsim.sim.results import SimResult
+
+    for outcome, folder in zip(outcomes, folders):
+        result = outcome.result if isinstance(outcome.result, SimResult) else outcome.result.load()
+        try:
+            export_video(result, assets.scene_path(scenario.vehicle), folder.path("run.mp4"), settings)
+        except RenderError as exc:
+            failures.append(f"{folder.target / 'run.mp4'}: {exc}")
+            break
+
+
+def _check_space(out: Path, scenario, runs: int) -> None:
+    """Refuse at once when the disk cannot hold the runs' records (their ``run.rrd`` need about as much again).
+
+    Raises:
+      OutputError: naming ``out``, what is needed and what is free.
+    """
+    import shutil
+
+    from quadsim.errors import OutputError
+    from quadsim.sim.stored import spool_bytes
+
+    need = runs * spool_bytes(round(scenario.duration / scenario.control_period))
+    free = shutil.disk_usage(out).free
+    if need > free:
+        raise OutputError(f"{out}/: the runs' records need {_size(need)} and its disk has {_size(free)} free; free "
+                          "some space there, or give --out on another disk")  # fmt: skip
+
+
+def _size(n: float) -> str:
+    for unit in ("B", "kB", "MB", "GB"):
+        if n < 1000 or unit == "GB":
+            return f"{n:.0f} {unit}" if unit == "B" else f"{n:.1f} {unit}"
+        n /= 1000
+    return f"{n:.1f} GB"
 
 
 _RUN_FILES = ("metrics.json", "result.npz", "scenario.toml", "run.rrd", "run.mp4")
@@ -272,6 +361,9 @@ def _compare(args: argparse.Namespace) -> int:
     scenario = load_scenario(args.scenario, overrides, allow_import=policy)
     names = _controller_names(args, scenario)
     out = Path(args.out) / f"{output_name(scenario, args.name)}__compare"
+    from quadsim.files import prepare_parent
+
+    prepare_parent(out)  # before the runs, not after them
     runs = run_variants(scenario.source, [Variant(name, name) for name in names], overrides, allow_import=policy)
     write_comparison(runs, out, title=f"{scenario.name}: {scenario.description}")
     print(f"{_scenario_line(scenario)} ({scenario.plant_model} plant)")
@@ -352,10 +444,12 @@ def _video(args: argparse.Namespace) -> int:
     import json
 
     from quadsim import assets
+    from quadsim.app.runs import run_ids
     from quadsim.config.scenario import load_scenario
-    from quadsim.errors import ConfigError
+    from quadsim.errors import ConfigError, ResultFileError
+    from quadsim.files import FileTransaction
     from quadsim.output.render import export_video
-    from quadsim.sim.results import SimResult
+    from quadsim.sim.stored import StoredResult
 
     run_dir = args.run_dir
     needed = [run_dir / name for name in ("result.npz", "metrics.json", "scenario.toml")]
@@ -363,11 +457,26 @@ def _video(args: argparse.Namespace) -> int:
     if missing:
         raise ConfigError(f"not a quadsim run folder (missing {', '.join(missing)}); give one written by quadsim run",
                           source=str(run_dir))  # fmt: skip
-    overrides = json.loads((run_dir / "metrics.json").read_text()).get("overrides", [])
+    try:
+        overrides = json.loads((run_dir / "metrics.json").read_text(encoding="utf-8")).get("overrides", [])
+    except (ValueError, UnicodeDecodeError, AttributeError) as exc:
+        raise ResultFileError(f"{run_dir / 'metrics.json'}: not readable JSON ({exc}); run the scenario again with "
+                              "quadsim run") from None  # fmt: skip
+    ids = run_ids(run_dir)
+    if len({i for i in ids.values() if i is not None}) > 1:
+        listed = ", ".join(f"{name} {run_id}" for name, run_id in ids.items())
+        raise ResultFileError(f"{run_dir}: its files come from different runs ({listed}); run the scenario again "
+                              "with quadsim run")  # fmt: skip
     scenario = load_scenario(run_dir / "scenario.toml", overrides)
     settings = _video_settings(args, scenario)
-    result = SimResult.load(run_dir / "result.npz")
-    frames = export_video(result, assets.scene_path(scenario.vehicle), run_dir / "run.mp4", settings)
+    result = StoredResult.open(run_dir / "result.npz").load()
+    # Rendered beside the folder and moved in only if the folder still holds the same run (a quadsim run
+    # into it meanwhile replaces it whole: the video would describe another run).
+    with FileTransaction(run_dir / "run.mp4", flag="run folder") as video:
+        frames = export_video(result, assets.scene_path(scenario.vehicle), video.file, settings)
+        if run_ids(run_dir) != ids:
+            raise ResultFileError(f"{run_dir}: another run replaced it while the video rendered; render again")
+        video.commit()
     print(f"{run_dir / 'run.mp4'}: {frames} frames, {settings.width}×{settings.height} at {settings.fps} fps")
     return EXIT_OK
 

@@ -165,11 +165,7 @@ class ScenarioItem(pytest.Item):
         bounds = scenario.expect.bounds_for(self.controller)
         outcome = dataclasses.replace(outcome, expectations=check_expectations(outcome.metrics, bounds, others))
         directory = run_directory(settings["out"], scenario.name, self.controller)
-        write_outcome(outcome, directory)
-        if settings["record"]:
-            from quadsim.output.recording import write_recording
-
-            write_recording(directory / "run.rrd", [outcome.record()], compare=False)
+        write_outcome(outcome, directory, record=settings["record"])
         self.user_properties.append(("status", outcome.result.status.value))
         for name, value in outcome.metrics.as_dict().items():
             if isinstance(value, float):

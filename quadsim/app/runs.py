@@ -17,9 +17,11 @@ import numpy as np
 from controllers import make_batch_controller, make_controller, plugins
 from quadsim.config.scenario import Scenario, scenario_label
 from quadsim.errors import ConfigError, ControllerError, QuadsimError
+from quadsim.files import FolderTransaction, output_error, temporary_path
 from quadsim.sim.engine import EngineConfig, VehicleOutcome, VehicleRun, simulate
 from quadsim.sim.metrics import ExpectationResult, Metrics, MetricsAccumulator, check_expectations
 from quadsim.sim.results import RunRecord, SimResult, Status
+from quadsim.sim.stored import RecordSpool, StoredResult, write_result_npz
 from quadsim.vehicle.model import load_vehicle
 
 
@@ -30,7 +32,8 @@ class RunOutcome:
     Attributes:
       scenario: the scenario it ran.
       controller: controller name.
-      result: the recorded run.
+      result: the recorded run: in memory, or (a run streamed to its folder, see
+        :func:`run_scenario`) its ``result.npz``, read a piece at a time.
       metrics: its metrics.
       expectations: the scenario's bounds, checked (relative bounds only once
         :func:`judge_outcomes` has seen the other controllers' runs).
@@ -41,7 +44,7 @@ class RunOutcome:
 
     scenario: Scenario
     controller: str
-    result: SimResult
+    result: SimResult | StoredResult
     metrics: Metrics
     expectations: list[ExpectationResult]
     wall_time: float
@@ -52,8 +55,8 @@ class RunOutcome:
         """Ended as the scenario expects (completed, unless it says otherwise) and within every bound."""
         return self.result.status.value == self.expected_status and all(e.ok for e in self.expectations)
 
-    def record(self) -> RunRecord:
-        """The plain-data summary a recording is made from."""
+    def record(self, run_id: str | None = None) -> RunRecord:
+        """The plain-data summary a recording is made from (``run_id``: that of its folder, if it has one)."""
         import platform
 
         import mujoco
@@ -68,7 +71,7 @@ class RunOutcome:
             description=self.scenario.description, source=scenario_label(self.scenario.source), text=self.scenario.text,
             overrides=tuple(self.scenario.overrides), metrics=self.metrics.as_dict(),
             expectations=tuple((e.metric, e.describe(), e.value, e.ok) for e in self.expectations),
-            gains={k: getattr(gains, k) for k in gains.__dataclass_fields__}, versions=versions,
+            gains={k: getattr(gains, k) for k in gains.__dataclass_fields__}, versions=versions, run_id=run_id,
         )  # fmt: skip
 
     def as_dict(self) -> dict:
@@ -91,7 +94,11 @@ class RunOutcome:
 
 
 def run_scenario(
-    scenario: Scenario, controller: str, listener: Callable[[SimResult], None] | None = None
+    scenario: Scenario,
+    controller: str,
+    listener: Callable[[SimResult], None] | None = None,
+    *,
+    stream_to: RecordSpool | None = None,
 ) -> RunOutcome:
     """Simulate a scenario with one controller and compute its metrics.
 
@@ -99,23 +106,48 @@ def run_scenario(
       scenario: a validated scenario.
       controller: a registry name; its gains come from the scenario (defaults otherwise).
       listener: receives each finished chunk of the run (see :func:`quadsim.sim.simulate.simulate`).
+      stream_to: write the record to this spool chunk by chunk instead of keeping it in memory;
+        the outcome's ``result`` is then the ``result.npz`` it writes (memory stays bounded
+        however long the run).
 
     Absolute bounds are checked here; relative ones (``of = "..."``) need the other controllers'
     runs: :func:`judge_outcomes` checks every bound of a set of runs.
 
     Raises:
       ConfigError: the controller is not registered.
+      OutputError: ``stream_to`` could not be written (a full disk); the message names the file.
     """
     choice = scenario.controller(controller)
     config, run = engine_inputs(scenario)
     law = build_controller(choice.name, choice.gains, run.nominal.params, scenario.control_period)
+    names = (scenario.name, choice.name)
+    sink = listener
+    if stream_to is not None:
+        spool = stream_to
+
+        def sink(chunk: SimResult) -> None:
+            try:
+                spool.append(chunk)
+            except OSError as exc:
+                raise output_error(Path(spool.label), exc) from None
+            if listener is not None:
+                listener(chunk)
+
     start = time.perf_counter()
-    (outcome,) = simulate(config, [run], law, names=(scenario.name, choice.name), listener=listener)
+    (outcome,) = simulate(config, [run], law, names=names, listener=sink, keep_record=stream_to is None)
     wall = time.perf_counter() - start
-    assert outcome.result is not None
+    result: SimResult | StoredResult | None = outcome.result
+    if stream_to is not None:
+        try:
+            result = stream_to.finish(scenario=names[0], controller=names[1], status=outcome.status,
+                                      reason=outcome.reason, end_time=outcome.end_time,
+                                      control_period=scenario.control_period)  # fmt: skip
+        except OSError as exc:
+            raise output_error(Path(stream_to.label), exc) from None
+    assert result is not None
     metrics = outcome.metrics
     bounds = [b for b in scenario.expect.bounds_for(choice.name) if b.of is None]
-    return RunOutcome(scenario, choice.name, outcome.result, metrics, check_expectations(metrics, bounds), wall,
+    return RunOutcome(scenario, choice.name, result, metrics, check_expectations(metrics, bounds), wall,
                       scenario.expect.status_for(choice.name))  # fmt: skip
 
 
@@ -292,31 +324,98 @@ def run_directory(out: Path, name: str, controller: str) -> Path:
     return Path(out) / f"{name}__{plugins.folder_name(controller)}"
 
 
-DERIVED_FILES = ("run.rrd", "run.mp4")  # made from result.npz; removed when it is replaced
+RUN_FILES = ("metrics.json", "result.npz", "scenario.toml", "run.rrd", "run.mp4")  # what a run folder may hold
 
 
-def write_outcome(outcome: RunOutcome, directory: Path) -> None:
-    """Write ``metrics.json``, ``result.npz`` and ``scenario.toml`` into ``directory`` (created), each atomically.
+def write_outcome(outcome: RunOutcome, directory: Path, *, record: bool = False) -> str:
+    """Write a run's folder as one transaction: ``metrics.json``, ``result.npz``, ``scenario.toml`` (and ``run.rrd``).
 
-    ``scenario.toml`` is the file as written; ``metrics.json`` lists the ``--set`` overrides,
-    so that the two reproduce the run (``quadsim video`` uses them). A recording or video of an
-    earlier run in the same folder is removed, so that a folder never mixes two runs.
+    Everything is written into a private folder beside ``directory`` and moved into place in one
+    step (:class:`quadsim.files.FolderTransaction`): a reader, or a crash, sees the folder's
+    previous run whole or this one whole. Two writers of one folder: the last to finish wins.
+
+    Args:
+      outcome: the run.
+      directory: its folder (``OUT/<name>__<controller>``).
+      record: also write the Rerun recording ``run.rrd`` (in this process).
+
+    Returns:
+      the run id its files carry.
+
+    Raises:
+      ConfigError: ``directory`` or its parent is a file, or cannot be written.
+      OutputError: the disk is full (nothing is left half-written).
     """
-    directory.mkdir(parents=True, exist_ok=True)
-    for name in DERIVED_FILES:
-        (directory / name).unlink(missing_ok=True)
-    write_atomically(directory / "scenario.toml", outcome.scenario.text)
-    write_atomically(directory / "metrics.json", json.dumps(outcome.as_dict(), indent=2, allow_nan=False) + "\n")
-    tmp = directory / ".result.npz.tmp.npz"
-    outcome.result.save(tmp)
-    os.replace(tmp, directory / "result.npz")
+    with FolderTransaction(directory) as folder:
+        write_run_files(outcome, folder)
+        if record:
+            from quadsim.output.recording import write_recording
+
+            try:
+                write_recording(folder.path("run.rrd"), [outcome.record(folder.run_id)], compare=False)
+            except OSError as exc:
+                raise output_error(directory / "run.rrd", exc) from None
+        folder.commit()
+    return folder.run_id
+
+
+def write_run_files(outcome: RunOutcome, folder: FolderTransaction) -> None:
+    """Write ``scenario.toml``, ``metrics.json`` and (unless it was streamed there) ``result.npz`` into a folder
+    transaction, each carrying its run id.
+
+    ``scenario.toml`` is the file as written, after one comment line with the run id;
+    ``metrics.json`` lists the ``--set`` overrides and the run id (``"run_id"``), so that the two
+    reproduce the run (``quadsim video`` uses them); ``result.npz`` has the run id as its zip
+    comment (``quadsim run <id>``). A reader that finds two ids knows the files are not one run.
+
+    Raises:
+      OutputError: a write failed (a full disk); the message names the file.
+    """
+    run_id = folder.run_id
+    name = "result.npz"
+    try:
+        result = outcome.result
+        stored_here = isinstance(result, StoredResult) and Path(result.path) == folder.path(name)
+        if not stored_here:
+            write_result_npz(folder.path(name), result if isinstance(result, SimResult) else result.load(), run_id)
+        name = "scenario.toml"
+        header = f"# quadsim run {run_id}: the scenario file as run (metrics.json lists the --set overrides)\n"
+        folder.path(name).write_text(header + outcome.scenario.text, encoding="utf-8")
+        name = "metrics.json"
+        document = {"run_id": run_id, **outcome.as_dict()}
+        folder.path(name).write_text(json.dumps(document, indent=2, allow_nan=False) + "\n", encoding="utf-8")
+    except OSError as exc:
+        raise output_error(folder.target / name, exc) from None
+
+
+def run_ids(directory: Path) -> dict[str, str | None]:
+    """The run id each file of a run folder carries (None: the file has none, or is missing or unreadable)."""
+    ids: dict[str, str | None] = {}
+    try:
+        ids["metrics.json"] = json.loads((directory / "metrics.json").read_text()).get("run_id")
+    except (OSError, ValueError, AttributeError):
+        ids["metrics.json"] = None
+    try:
+        first = (directory / "scenario.toml").read_text(encoding="utf-8").split("\n", 1)[0]
+        match = re.match(r"# quadsim run (\S+):", first)
+        ids["scenario.toml"] = match.group(1) if match else None
+    except (OSError, UnicodeDecodeError):
+        ids["scenario.toml"] = None
+    try:
+        ids["result.npz"] = StoredResult.open(directory / "result.npz").run_id
+    except QuadsimError:
+        ids["result.npz"] = None
+    return ids
 
 
 def write_atomically(path: Path, text: str) -> None:
-    """Write text to ``path`` through a temporary file and a rename, so readers never see half a file."""
-    tmp = path.with_name(f".{path.name}.tmp")
-    tmp.write_text(text, encoding="utf-8")
-    os.replace(tmp, path)
+    """Write text to ``path`` through a private temporary file and a rename, so readers never see half a file."""
+    tmp = temporary_path(Path(path))
+    try:
+        tmp.write_text(text, encoding="utf-8")
+        os.replace(tmp, path)
+    finally:
+        tmp.unlink(missing_ok=True)
 
 
 def _jsonable(value):
