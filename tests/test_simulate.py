@@ -11,6 +11,7 @@ from quadsim.config.scenario import load_scenario
 from quadsim.errors import ConfigError
 from quadsim.sim.clock import substeps
 from quadsim.sim.engine import simulate
+from quadsim.sim.metrics import compute_metrics
 from quadsim.sim.results import SimResult, Status
 
 
@@ -102,3 +103,42 @@ def test_result_round_trips_through_npz(tmp_path):
     assert loaded.status is result.status and loaded.controller == "pd" and loaded.reason is None
     np.testing.assert_array_equal(loaded.position, result.position)
     np.testing.assert_array_equal(loaded.d_hat, result.d_hat)
+
+
+@pytest.mark.parametrize("force", ["1e12", "1e300"])
+def test_a_mujoco_warning_ends_the_record_at_its_tick_and_says_so_in_words(force):
+    """A force beyond what MuJoCo can integrate from t = 1 s: the physics step of tick 1001 warns (huge QACC).
+
+    The record keeps ticks 0 … 1001 whole (every state finite) and ends at 1.002 s, the first state the warned
+    step spoiled; the reason is MuJoCo's, in words, not the limit that the spoiled state breaks next (a command
+    beyond 10⁶ N, or a command that is not finite, which would blame the controller) and not MuJoCo's own clock.
+    """
+    push = f"disturbance=[{{kind='force', start=1.0, end=2.0, z='{force}'}}]"
+    scenario = load_scenario("hover", ["duration=3", push])
+    outcome = run_scenario(scenario, "pd")
+    result = outcome.result
+    assert result.status is Status.DIVERGED
+    assert result.reason == ("MuJoCo found the simulation unstable: a NaN, infinite or huge (beyond 1e10) z "
+                             "acceleration at t = 1.002 s")  # fmt: skip
+    assert len(result.time) == 1002 and result.time[-1] == pytest.approx(1.001) and result.end_time == 1.002
+    assert np.isfinite(result.position).all() and np.isfinite(result.thrust).all()
+    # The metrics are those of the record kept (the spoiled tick after it, infinite, does not make them NaN).
+    assert outcome.metrics == compute_metrics(result, scenario.metrics.transient, scenario.metrics.settle_band)
+    assert outcome.metrics.thrust_effort is not None and outcome.metrics.rotor_energy is not None
+
+
+def test_mujoco_warnings_in_words():
+    from quadsim.sim.engine import mujoco_warning_reason
+
+    words = {
+        "Nan, Inf or huge value in QPOS at DOF 4. The simulation is unstable. Time = 0.5000.": "attitude quaternion",
+        "Nan, Inf or huge value in QVEL at DOF 1. The simulation is unstable. Time = 1.0010.": "a NaN, infinite or "
+        "huge (beyond 1e10) y velocity",
+        "Nan, Inf or huge value in QACC at DOF 5. The simulation is unstable. Time = 2.0000.": "angular acceleration "
+        "about body z",
+    }
+    for message, expected in words.items():
+        reason = mujoco_warning_reason(message)
+        assert expected in reason and "Time" not in reason, reason
+    assert mujoco_warning_reason("Pre-allocated constraint buffer is full. Time = 0.1000.") == \
+        "MuJoCo warned: Pre-allocated constraint buffer is full"  # fmt: skip

@@ -21,6 +21,7 @@ are the wrench they make through the mixing matrix.
 from __future__ import annotations
 
 import gc
+import re
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from itertools import chain, repeat
@@ -228,6 +229,10 @@ def simulate(
                                                    chunk.state_finite, chunk.command)  # fmt: skip
                     else:
                         breach, why = np.full(n, -1), [None] * n
+                if one and warned and alive[0]:
+                    warned_end = _warned_end(plant, first, chunk.length, dt)
+                    if not 0 <= breach[0] < warned_end - first:  # the warning came first (or with the limit)
+                        end_tick[0], alive[0], reasons[0] = warned_end, False, mujoco_warning_reason(plant.warnings[0])
                 for i in np.nonzero(alive)[0]:
                     if breach[i] >= 0:
                         end_tick[i], reasons[i], alive[i] = first + breach[i], why[i], False
@@ -237,11 +242,9 @@ def simulate(
                     for i in np.nonzero(alive)[0]:
                         end_tick[i], alive[i], failed[i] = first + chunk.length, False, True
                         reasons[i] = _failure_reason(who, failure)
-                if one and warned and alive[0]:
-                    end_tick[0], alive[0] = first + chunk.length, False
-                    reasons[0] = f"MuJoCo warned: {' '.join(plant.warnings[0].split()).rstrip('.')}"
                 valid = (first + np.arange(chunk.length))[:, None] < end_tick[None, :]
-                metrics.add(first, valid, chunk.columns())
+                with np.errstate(over="ignore", invalid="ignore"):  # past a record's end values may overflow
+                    metrics.add(first, valid, chunk.columns())
                 if keep_record or listener is not None:
                     chunks.append(chunk)
                 if listener is not None:
@@ -272,6 +275,42 @@ def simulate(
         result = _result(chunks, i, 0, int(end_tick[i]), names, dt, status, reason, end_time) if keep_record else None
         outcomes.append(VehicleOutcome(status, reason, end_time, metrics.metrics(i, completed), result))
     return outcomes
+
+
+def _warned_end(plant: Any, first: int, length: int, dt: float) -> int:
+    """The first tick whose state comes from the physics step that drew MuJoCo's warning.
+
+    The loop stops before the physics of the tick after the warned one, so the plant's clock
+    reads the end of the warned tick: that tick's record is whole and the next one's state is
+    the first the warning spoiled. The record ends there, as it ends at a tick that breaks a limit.
+    """
+    data = getattr(plant, "data", None)
+    if data is None:
+        return first + length
+    return min(max(round(float(data.time) / dt), first + 1), first + length)
+
+
+_UNSTABLE = re.compile(r"Nan, Inf or huge value in (QPOS|QVEL|QACC) at DOF (\d+)", re.IGNORECASE)
+_AXES = ("x", "y", "z")
+
+
+def mujoco_warning_reason(message: str) -> str:
+    """A MuJoCo warning in words, without MuJoCo's own clock (the caller says when), for one vehicle's model.
+
+    ``Nan, Inf or huge value in QACC at DOF 2. The simulation is unstable. Time = 1.0010.`` becomes
+    ``MuJoCo found the simulation unstable: a NaN, infinite or huge (beyond 1e10) z acceleration``.
+    """
+    text = " ".join(message.split())
+    match = _UNSTABLE.search(text)
+    if match is None:
+        return "MuJoCo warned: " + re.sub(r"\s*Time\s*=\s*[-+0-9.eE]+\.?\s*$", "", text).rstrip(". ")
+    kind, dof = match.group(1).upper(), int(match.group(2))
+    if kind == "QPOS":  # 7 coordinates per free body: position, then the attitude quaternion
+        what = f"{_AXES[dof % 7]} position" if dof % 7 < 3 else "attitude quaternion"
+    else:  # 6 degrees of freedom per free body: linear (world axes), then angular (body axes)
+        quantity = "velocity" if kind == "QVEL" else "acceleration"
+        what = f"{_AXES[dof % 6]} {quantity}" if dof % 6 < 3 else f"angular {quantity} about body {_AXES[dof % 6 - 3]}"
+    return f"MuJoCo found the simulation unstable: a NaN, infinite or huge (beyond 1e10) {what}"
 
 
 def _failure_reason(who: str, failure: BaseException) -> str:

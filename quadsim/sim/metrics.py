@@ -234,11 +234,11 @@ class MetricsAccumulator:
         self.moment_tv += np.where(step_valid[:, :, None], np.abs(np.diff(moment, axis=0)), 0.0).sum(axis=0)
         self._previous = (command[-1, :, 0].copy(), command[-1, :, 1:4].copy())
         self.saturated += (saturated & valid).sum(axis=0)
-        w = valid.astype(float)
-        self.thrust_effort += (w * command[:, :, 0] ** 2).sum(axis=0) * self.dt
-        self.moment_effort += (w * (command[:, :, 1:4] ** 2).sum(axis=2)).sum(axis=0) * self.dt
+        # np.where, not a weight: past a record's end the values may be infinite, and 0 · ∞ is NaN.
+        self.thrust_effort += np.where(valid, command[:, :, 0] ** 2, 0.0).sum(axis=0) * self.dt
+        self.moment_effort += np.where(valid, (command[:, :, 1:4] ** 2).sum(axis=2), 0.0).sum(axis=0) * self.dt
         # Momentum theory: a rotor's ideal induced power is f^1.5/√(2ρA); the sum of f^1.5 is its proxy.
-        self.rotor_energy += (w * (np.abs(c.rotor_thrust) ** 1.5).sum(axis=2)).sum(axis=0) * self.dt
+        self.rotor_energy += np.where(valid, (np.abs(c.rotor_thrust) ** 1.5).sum(axis=2), 0.0).sum(axis=0) * self.dt
         e = c.estimate_error
         if e is not None:  # None: the controller saw the true state
             norms = np.stack([(e[:, :, 3 * k : 3 * k + 3] ** 2).sum(axis=2) for k in range(4)], axis=2)
@@ -247,19 +247,18 @@ class MetricsAccumulator:
         window = valid & (time >= self.config.transient)[:, None]
         if not window.any():
             return
-        ww = window.astype(float)
-        self.count += ww.sum(axis=0)
-        self.error2 += (ww * error * error).sum(axis=0)
+        self.count += window.sum(axis=0)
+        self.error2 += np.where(window, error * error, 0.0).sum(axis=0)
         self.error_max = np.maximum(self.error_max, np.where(window, error, -np.inf).max(axis=0))
-        self.yaw2 += (ww * yaw_error * yaw_error).sum(axis=0)
+        self.yaw2 += np.where(window, yaw_error * yaw_error, 0.0).sum(axis=0)
         d_err = d_hat - d_true
         finite = np.isfinite(d_err).all(axis=2)
         self.d_nonfinite |= (window & ~finite).any(axis=0)
         self.d2 += np.where((window & finite)[:, :, None], d_err * d_err, 0.0).sum(axis=0)
         self.d_count += (window & finite).sum(axis=0)
         wrench_error = achieved - command
-        self.thrust_error2 += (ww * wrench_error[:, :, 0] ** 2).sum(axis=0)
-        self.moment_error2 += (ww * (wrench_error[:, :, 1:4] ** 2).sum(axis=2)).sum(axis=0)
+        self.thrust_error2 += np.where(window, wrench_error[:, :, 0] ** 2, 0.0).sum(axis=0)
+        self.moment_error2 += np.where(window, (wrench_error[:, :, 1:4] ** 2).sum(axis=2), 0.0).sum(axis=0)
         self._moments.append((moment[-t_count:].copy(), window))
 
     def _step_response(self, first_tick: int, valid: np.ndarray, error: np.ndarray, time: np.ndarray) -> None:
