@@ -256,3 +256,12 @@ def test_a_bundled_scenario_is_named_by_its_name(tmp_path, monkeypatch, capsys):
     # the README's scenarios/NAME.toml still works outside a clone
     assert main(["check", "scenarios/paper_table2.toml"]) == 0
     assert capsys.readouterr().out.startswith("paper_table2: ok (paper-table2")
+
+
+def test_runs_that_would_outgrow_memory_are_refused_with_a_way_out():
+    """An hour at 1 kHz is the longest run (its record streams to disk; the chattering spectrum does not)."""
+    assert load_scenario("hover", ["duration=3600"]).duration == 3600  # 3.6 M ticks: accepted
+    with pytest.raises(ConfigError, match=r"duration .*7\.2e\+06 control ticks .*at most 3\.6e\+06.*raise control_per"):
+        load_scenario("hover", ["duration=3600", "timestep=0.0005", "control_period=0.0005"])
+    with pytest.raises(ConfigError, match=r"control_period .*1e\+03 physics steps per control period; at most 100"):
+        load_scenario("hover", ["timestep=0.00001", "control_period=0.01"])

@@ -39,7 +39,11 @@ from quadsim.world.wind import WIND_KINDS, ConstantWind, DrydenWind, GustWind, R
 DEFAULT_SCENARIO = "paper_table2"
 _NAME = re.compile(r"^[A-Za-z0-9][A-Za-z0-9_.-]{0,63}$")
 _MAX_DURATION = 3600.0
-_MAX_TICKS = 50_000_000
+# An hour at 1 kHz. Memory stays bounded however long a run is (its record is streamed to disk,
+# about 0.6 kB per tick), except the spectral chattering index, which keeps the moments of every
+# tick for one FFT (24 B per tick, about 0.4 GB at its peak for 3.6 M ticks).
+_MAX_TICKS = 3_600_000
+_MAX_SUBSTEPS = 100  # physics steps per control period: the engine samples a chunk's world per physics step
 
 
 @dataclass(frozen=True)
@@ -480,9 +484,13 @@ def _validate(data: dict[str, Any], source: str, text: str, overrides: tuple[str
     duration = top.number("duration", positive=True, maximum=_MAX_DURATION)
     timestep = top.number("timestep", 0.001, positive=True, maximum=0.1)
     control_period = top.number("control_period", timestep, positive=True, maximum=1.0)
-    substeps(control_period, timestep)
-    if duration / control_period > _MAX_TICKS:
-        raise ConfigError(f"{duration / control_period:.3g} control ticks; at most {_MAX_TICKS:g}", field="duration")
+    if substeps(control_period, timestep) > _MAX_SUBSTEPS:
+        raise ConfigError(f"{control_period / timestep:.3g} physics steps per control period; at most {_MAX_SUBSTEPS} "
+                          "(raise timestep or lower control_period)", field="control_period")  # fmt: skip
+    if round(duration / control_period) > _MAX_TICKS:
+        raise ConfigError(f"{duration / control_period:.3g} control ticks (duration / control_period); at most "
+                          f"{_MAX_TICKS:.3g}, an hour at 1 kHz: shorten duration or raise control_period "
+                          "(its default is timestep)", field="duration")  # fmt: skip
     seed = top.integer("seed", 0)
     vehicle = top.string("vehicle", "quadcopter")
     try:
