@@ -26,6 +26,7 @@ _EXPORTS = {
     "VehicleOutcome": "quadsim.sim.engine",
     "Limits": "quadsim.sim.limits",
     "SimResult": "quadsim.sim.results",
+    "StoredResult": "quadsim.sim.stored",
     "Status": "quadsim.sim.results",
     "Scenario": "quadsim.config.scenario",
     "load_scenario": "quadsim.config.scenario",

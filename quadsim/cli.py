@@ -179,7 +179,7 @@ def _run_and_write(args: argparse.Namespace, committed: list[Path]) -> int:
     folder before it is moved into place. An error or an interrupt before the commit leaves
     every folder as it was.
     """
-    from quadsim.app.runs import judge_outcomes, output_name, run_directory, run_scenario, write_run_files
+    from quadsim.app.runs import RUN_FILES, judge_outcomes, output_name, run_directory, run_scenario, write_run_files
     from quadsim.config.scenario import load_scenario
     from quadsim.errors import RecordingError
     from quadsim.files import FileTransaction, FolderTransaction
@@ -240,7 +240,7 @@ def _run_and_write(args: argparse.Namespace, committed: list[Path]) -> int:
         if compare_file is not None and compare_file.file.is_file():
             compare_file.commit()
     for directory in committed:
-        files = [name for name in _RUN_FILES if (directory / name).is_file()]
+        files = [name for name in RUN_FILES if (directory / name).is_file()]
         print(f"wrote {directory}/ ({', '.join(files)})")
     if compare_file is not None and compare_file.committed:
         print(f"wrote {comparison} ({' and '.join(names) if len(names) == 2 else ', '.join(names)} overlaid)")
@@ -303,9 +303,6 @@ def _size(n: float) -> str:
             return f"{n:.0f} {unit}" if unit == "B" else f"{n:.1f} {unit}"
         n /= 1000
     return f"{n:.1f} GB"
-
-
-_RUN_FILES = ("metrics.json", "result.npz", "scenario.toml", "run.rrd", "run.mp4")
 
 
 def _scenario_line(scenario) -> str:
