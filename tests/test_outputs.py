@@ -404,3 +404,40 @@ def test_video_of_a_corrupt_or_mixed_folder_is_one_line_and_exit_2(tmp_path, cap
     assert main(["video", str(folder)]) == 2
     err = capsys.readouterr().err
     assert err.count("\n") == 1 and "its files come from different runs" in err
+
+
+_PEAK_RSS = """
+import resource, sys, pathlib
+import quadsim.output.recording as recording
+from quadsim.app.runs import run_scenario
+from quadsim.config.scenario import load_scenario
+from quadsim.sim.stored import RecordSpool
+
+recording.RECORD_CHUNK = 4000  # pieces shorter than the runs, so that whether they stream shows
+folder = pathlib.Path(sys.argv[2])
+outcome = run_scenario(load_scenario("hover", [f"duration={sys.argv[1]}"]), "pd",
+                       stream_to=RecordSpool(folder / "result.npz"))
+ran = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
+recording.write_recording(folder / "run.rrd", [outcome.record()], compare=False)
+print(ran, resource.getrusage(resource.RUSAGE_SELF).ru_maxrss)
+"""
+
+
+def test_peak_memory_does_not_grow_with_the_run(tmp_path):
+    """Peak RSS of a streamed run and of writing its recording, 5 s against 60 s of hover (55 000 ticks more).
+
+    The record grows by 34 MB; held in memory it costs about 75 MB more peak RSS, and a recording written
+    whole about 90 MB more. Streamed, each grows by what the metrics keep (24 B per tick) and the allocator's
+    slack: under 25 MB (measured: about 12 MB).
+    """
+    peaks = {}
+    for duration in (5, 60):
+        folder = tmp_path / str(duration)
+        folder.mkdir()
+        done = subprocess.run([sys.executable, "-c", _PEAK_RSS, str(duration), str(folder)], capture_output=True,
+                              text=True, check=True)  # fmt: skip
+        peaks[duration] = [int(v) / 1024 for v in done.stdout.split()]  # MB (ru_maxrss is in kB on Linux)
+    grown_running = peaks[60][0] - peaks[5][0]
+    grown_recording = peaks[60][1] - peaks[5][1]
+    assert grown_running < 25 and grown_recording < 25, f"peak RSS grew {grown_running:.0f} MB running and " \
+        f"{grown_recording:.0f} MB recording: {peaks}"  # fmt: skip
