@@ -206,6 +206,90 @@ def bench_rotorpy() -> dict:
             "speedup": round(speedup, 1), "target_speedup": 250}  # fmt: skip
 
 
+def peak_memory(command: list[str], interval: float = 0.05) -> dict:
+    """Run a command and measure its memory: the RSS of it and its descendants summed (sampled every
+    ``interval`` s with psutil) and the largest single process's peak RSS (exact, from ``wait4``).
+
+    Returns:
+      exit code, wall time (s), ``peak_rss_tree_MB`` (sampled sum), ``max_rss_one_process_MB`` (exact),
+      ``peak_rss_main_MB`` and ``peak_rss_children_MB`` (sampled: the command itself, and its children
+      together, such as the recording writer).
+    """
+    import os
+    import subprocess
+    import tempfile
+
+    import psutil
+
+    # stderr to a file, not a pipe: a pipe that filled up would stall the command
+    with tempfile.TemporaryFile() as errors:
+        start = time.perf_counter()
+        process = subprocess.Popen(command, stdout=subprocess.DEVNULL, stderr=errors)
+        root = psutil.Process(process.pid)
+        peak = peak_main = peak_children = 0
+        while True:
+            pid, status, usage = os.wait4(process.pid, os.WNOHANG)
+            if pid:
+                break
+            try:
+                tree = [root, *root.children(recursive=True)]
+            except psutil.Error:
+                tree = []
+            total = main = 0
+            for member in tree:
+                try:
+                    rss = member.memory_info().rss
+                except psutil.Error:
+                    continue
+                total += rss
+                main = rss if member.pid == root.pid else main
+            peak, peak_main, peak_children = max(peak, total), max(peak_main, main), max(peak_children, total - main)
+            time.sleep(interval)
+        wall = time.perf_counter() - start
+        process.returncode = os.waitstatus_to_exitcode(status)
+        errors.seek(0)
+        stderr = errors.read().decode(errors="replace")
+    return {"exit_code": process.returncode, "wall_s": round(wall, 1), "peak_rss_tree_MB": round(peak / 1e6),
+            "max_rss_one_process_MB": round(usage.ru_maxrss * 1024 / 1e6), "peak_rss_main_MB": round(peak_main / 1e6),
+            "peak_rss_children_MB": round(peak_children / 1e6), "stderr": stderr.strip()[-300:]}  # fmt: skip
+
+
+def bench_memory() -> dict:
+    """Peak memory of the whole ``quadsim run`` of the paper scenario (eso-dsmc and pd, with run.rrd and the
+    comparison) for 600 s and 3600 s at 1 kHz: the bars are 1 GB and 2 GB.
+
+    Also what the run wrote. Each run goes to a temporary folder (about 2.3 GB per simulated 600 s: two
+    result.npz and three recordings), removed afterwards.
+    """
+    import shutil
+    import tempfile
+
+    try:
+        import psutil  # noqa: F401
+    except ImportError:
+        return {"skipped": "psutil is not installed (pip install psutil)"}
+    out = {}
+    for duration, bar_mb in ((600, 1000), (3600, 2000)):
+        with tempfile.TemporaryDirectory(prefix="quadsim-bench-memory-") as tmp:
+            need = duration / 600 * 2.4e9
+            if shutil.disk_usage(tmp).free < need:
+                out[f"{duration}s"] = {"skipped": f"needs {need / 1e9:.0f} GB of free disk in {tmp}"}
+                continue
+            # Without the scenario's bounds: they state the paper's 12-s claims (pd's RMSE ≥ 10 × eso-dsmc's
+            # no longer holds over an hour), and the exit code is to say whether the command ran through.
+            command = [sys.executable, "-m", "quadsim", "run", "paper_table2", "--set", f"duration={duration}",
+                       "--set", "expect={}", "--out", tmp]  # fmt: skip
+            figures = peak_memory(command)
+            written = sum(f.stat().st_size for f in Path(tmp).rglob("*") if f.is_file())
+        met = figures["exit_code"] == 0 and figures["peak_rss_tree_MB"] < bar_mb
+        figures.update(simulated_s=duration, ticks_per_run=duration * 1000, written_GB=round(written / 1e9, 2),
+                       bar_MB=bar_mb, met=met)  # fmt: skip
+        if not figures["stderr"]:
+            del figures["stderr"]
+        out[f"{duration}s"] = figures
+    return out
+
+
 BENCHMARKS: dict[str, Callable[[], dict]] = {
     "single_run": bench_single_run,
     "recording": bench_recording,
@@ -213,6 +297,7 @@ BENCHMARKS: dict[str, Callable[[], dict]] = {
     "batch": bench_batch,
     "campaign": bench_campaign,
     "rotorpy": bench_rotorpy,
+    "memory": bench_memory,
 }
 
 
