@@ -240,36 +240,35 @@ class MetricsAccumulator:
         self.moment_tv += moment_steps.sum(axis=0)
         self._previous = (command[-1, :, 0].copy(), command[-1, :, 1:4].copy())
         self.saturated += (saturated if whole else saturated & valid).sum(axis=0)
-        w = 1.0 if whole else valid.astype(float)
-        self.thrust_effort += (w * command[:, :, 0] ** 2).sum(axis=0) * self.dt
-        self.moment_effort += (w * (command[:, :, 1:4] ** 2).sum(axis=2)).sum(axis=0) * self.dt
+        # Masked, not weighted: past a record's end the values may be infinite, and 0 · ∞ is NaN.
+        self.thrust_effort += _kept(command[:, :, 0] ** 2, valid, whole).sum(axis=0) * self.dt
+        self.moment_effort += _kept((command[:, :, 1:4] ** 2).sum(axis=2), valid, whole).sum(axis=0) * self.dt
         # Momentum theory: a rotor's ideal induced power is f^1.5/√(2ρA); the sum of f^1.5 is its proxy.
-        self.rotor_energy += (w * (np.abs(c.rotor_thrust) ** 1.5).sum(axis=2)).sum(axis=0) * self.dt
+        self.rotor_energy += _kept((np.abs(c.rotor_thrust) ** 1.5).sum(axis=2), valid, whole).sum(axis=0) * self.dt
         e = c.estimate_error
         if e is not None:  # None: the controller saw the true state
             norms = np.stack([(e[:, :, 3 * k : 3 * k + 3] ** 2).sum(axis=2) for k in range(4)], axis=2)
-            self.estimate2 += np.where(valid[:, :, None], norms, 0.0).sum(axis=0)
+            self.estimate2 += _kept(norms, valid[:, :, None], whole).sum(axis=0)
         self._step_response(first_tick, valid, c.error, time)
         in_window = time >= self.config.transient
         if not in_window.any():
             return
-        if whole and in_window.all():
-            window, ww = valid, 1.0
-        else:
-            window = valid & in_window[:, None]
-            ww = window.astype(float)
+        everything = whole and bool(in_window.all())
+        window = valid if everything else valid & in_window[:, None]
         self.count += window.sum(axis=0)
-        self.error2 += (ww * error * error).sum(axis=0)
-        self.error_max = np.maximum(self.error_max, np.where(window, error, -np.inf).max(axis=0))
-        self.yaw2 += (ww * yaw_error * yaw_error).sum(axis=0)
+        self.error2 += _kept(error * error, window, everything).sum(axis=0)
+        self.error_max = np.maximum(
+            self.error_max, (error if everything else np.where(window, error, -np.inf)).max(axis=0)
+        )
+        self.yaw2 += _kept(yaw_error * yaw_error, window, everything).sum(axis=0)
         d_err = d_hat - d_true
         finite = np.isfinite(d_err).all(axis=2)
         self.d_nonfinite |= (window & ~finite).any(axis=0)
         self.d2 += np.where((window & finite)[:, :, None], d_err * d_err, 0.0).sum(axis=0)
         self.d_count += (window & finite).sum(axis=0)
         wrench_error = achieved - command
-        self.thrust_error2 += (ww * wrench_error[:, :, 0] ** 2).sum(axis=0)
-        self.moment_error2 += (ww * (wrench_error[:, :, 1:4] ** 2).sum(axis=2)).sum(axis=0)
+        self.thrust_error2 += _kept(wrench_error[:, :, 0] ** 2, window, everything).sum(axis=0)
+        self.moment_error2 += _kept((wrench_error[:, :, 1:4] ** 2).sum(axis=2), window, everything).sum(axis=0)
         self._moments.append((moment[-t_count:].copy(), window))
 
     def _step_response(self, first_tick: int, valid: np.ndarray, error: np.ndarray, time: np.ndarray) -> None:
@@ -354,6 +353,11 @@ class MetricsAccumulator:
             for k, share in zip(members, power_shares_above(signal, self.dt, 10.0)):
                 shares[k] = share
         return shares
+
+
+def _kept(values: np.ndarray, mask: np.ndarray, everything: bool) -> np.ndarray:
+    """``values`` where ``mask`` holds, 0 elsewhere (``everything``: the mask holds everywhere, nothing to do)."""
+    return values if everything else np.where(mask, values, 0.0)
 
 
 def power_shares_above(signal: np.ndarray, dt: float, cutoff: float) -> list[float | None]:
