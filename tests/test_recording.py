@@ -21,7 +21,10 @@ from quadsim.output.recording import info_markdown, write_recording
 
 rerun_chunk = pytest.importorskip("rerun.chunk")
 
-PLOTS = [plot.entity for plots in bp.TABS.values() for plot in plots]
+PLOTS = [plot.entity for plots in bp.TABS.values() for plot in plots if not plot.needs]  # every run has these
+SENSING_PLOTS = [plot for plots in bp.TABS.values() for plot in plots if plot.needs == bp.SENSORS]
+MEASURED_PLOTS = [plot for plots in bp.TABS.values() for plot in plots if plot.measured]
+WIND_PLOTS = [plot for plots in bp.TABS.values() for plot in plots if plot.needs == bp.WIND]
 
 
 def rows_per_entity(path) -> Counter:
@@ -46,6 +49,18 @@ def scalars(path, entity: str) -> np.ndarray:
             values += batch.column("Scalars:scalars").to_pylist()
     order = np.argsort(np.array(times), kind="stable")
     return np.array(values, dtype=float)[order]
+
+
+def component(path, entity: str, name: str, static: bool = False) -> list:
+    """One component of an entity's rows (``Arrows3D:vectors``, say), in time order unless static."""
+    times, values = [], []
+    for chunk in rerun_chunk.RrdReader(path).stream():
+        if chunk.entity_path == entity and chunk.is_static == static:
+            batch = chunk.to_record_batch()
+            if name in batch.schema.names:
+                values += batch.column(name).to_pylist()
+                times += batch.column(bp.TIMELINE).cast("int64").to_pylist() if not static else [0] * batch.num_rows
+    return [values[i] for i in np.argsort(np.array(times), kind="stable")]
 
 
 def series_style(path, entity: str) -> dict:
@@ -309,3 +324,164 @@ def test_spawn_without_a_display_is_one_line_and_no_viewer_log(tmp_path, capfd, 
     assert "INFO" not in out + err and "WARN" not in out + err, "the viewer's log reached the terminal"
     assert time.monotonic() - start < 8, "a viewer that exits is reported at once, not after a timeout"
     assert (tmp_path / "hover__pd" / "run.rrd").is_file()
+
+
+# --------------------------------------------------------------------------------------
+# Measured against true state, and the wind
+
+
+@pytest.fixture(scope="module")
+def noisy_short():
+    """The noisy-sensors scenario (motion capture, IMU, 10 ms late, Kalman) for 1 s, two controllers."""
+    scenario = load_scenario("noisy_sensors", ["duration=1"])
+    return [run_scenario(scenario, name) for name in ("eso-dsmc-pos", "pd")]
+
+
+@pytest.fixture(scope="module")
+def gusty_short():
+    """The gust-front scenario's 3 m/s breeze for 1 s: wind from t = 0, no sensors."""
+    scenario = load_scenario("gust_front_climb", ["duration=1"])
+    return run_scenario(scenario, "eso-dsmc-pos")
+
+
+def test_a_run_with_sensors_shows_what_the_controller_saw_beside_the_truth(tmp_path, noisy_short):
+    from quadsim.output.recording import MEASURED_RATE
+
+    outcome = noisy_short[0]
+    r = outcome.result
+    assert not np.array_equal(r.measured_position, r.position), "the scenario's sensors must make a difference"
+    path = tmp_path / "run.rrd"
+    write_recording(path, [outcome.record()], compare=False)
+    rows = rows_per_entity(path)
+    n = len(r.time)
+    assert n == 1000
+    measured = {
+        "plots/position/x": r.measured_position[:, 0], "plots/position/z": r.measured_position[:, 2],
+        "plots/attitude/roll": r.measured_euler[:, 0], "plots/attitude/yaw": r.measured_euler[:, 2],
+        "plots/velocity/y": r.measured_velocity[:, 1], "plots/rate/r": r.measured_omega_body[:, 2],
+    }  # fmt: skip
+    true = {
+        "plots/position/x": r.position[:, 0], "plots/position/z": r.position[:, 2],
+        "plots/attitude/roll": r.euler[:, 0], "plots/attitude/yaw": r.euler[:, 2],
+        "plots/velocity/y": r.velocity[:, 1], "plots/rate/r": r.omega_body[:, 2],
+    }  # fmt: skip
+    for plot in MEASURED_PLOTS:
+        assert rows[f"/{plot.measured_entity}"] == n, plot.measured_entity
+    for plot in SENSING_PLOTS:
+        assert rows[f"/{plot.entity}"] == n, plot.entity
+    for entity, values in measured.items():
+        np.testing.assert_array_equal(scalars(path, f"/{entity}/measured")[:, 0], values, err_msg=entity)
+        np.testing.assert_array_equal(scalars(path, f"/{entity}")[:, 0], true[entity], err_msg=entity)
+    np.testing.assert_array_equal(scalars(path, "/plots/estimation/position"), r.measured_position - r.position)
+    np.testing.assert_array_equal(scalars(path, "/plots/estimation/rate"), r.measured_omega_body - r.omega_body)
+    attitude = scalars(path, "/plots/estimation/attitude")
+    np.testing.assert_allclose(attitude, r.measured_euler - r.euler, atol=1e-12)  # wrapped, never a whole turn
+    # measured and true: named apart, coloured apart
+    true_style, seen_style = series_style(path, "/plots/position/x"), series_style(path, "/plots/position/x/measured")
+    assert true_style["names"] == ["x [m]", "x_d [m]"] and seen_style["names"] == ["x measured [m]"]
+    assert seen_style["colors"][0] not in true_style["colors"]
+    roll = series_style(path, "/plots/attitude/roll")
+    assert series_style(path, "/plots/attitude/roll/measured")["colors"][0] not in roll["colors"]
+    # in 3-D, the measured position as a trail of points at MEASURED_RATE beside the flown path
+    trail = np.array(component(path, f"/{bp.MEASURED_PATH}", "Points3D:positions", static=True)[0])
+    step = round(1 / (MEASURED_RATE * r.control_period))
+    np.testing.assert_allclose(trail, r.measured_position[::step], atol=1e-6)  # stored as float32
+    assert f"/{bp.FLOWN_PATH}" in static_entities(path)
+    assert set(bp.shown_tabs({bp.SENSORS})) >= {"State", "Estimation"} and "Wind" not in bp.shown_tabs({bp.SENSORS})
+
+
+def test_a_comparison_with_sensors_keeps_each_controllers_measured_series_in_its_hue(tmp_path, noisy_short):
+    path = tmp_path / "compare.rrd"
+    write_recording(path, [o.record() for o in noisy_short], compare=True)
+    rows = rows_per_entity(path)
+    for i, outcome in enumerate(noisy_short):
+        c = outcome.controller
+        assert rows[f"/{c}/plots/position/y/measured"] == 1000 and rows[f"/{c}/plots/estimation/velocity"] == 1000
+        np.testing.assert_array_equal(scalars(path, f"/{c}/plots/velocity/z/measured")[:, 0],
+                                      outcome.result.measured_velocity[:, 2])  # fmt: skip
+        style = series_style(path, f"/{c}/plots/attitude/pitch/measured")
+        assert style["names"] == [f"{c}: pitch measured [rad]"]
+        own = [tuple(int(x).to_bytes(4, "big")[:3]) for x in style["colors"] + series_style(
+            path, f"/{c}/plots/attitude/pitch")["colors"]]  # fmt: skip
+        assert len(set(own)) == 3, "true, desired and measured pitch each have their own shade"
+        for colour in own:
+            gap = abs(_hue(colour) - _hue(bp.PALETTE[i]))
+            assert min(gap, 1 - gap) < 0.02, f"{c}: a measured series outside its hue"
+        assert f"/{c}/{bp.MEASURED_PATH}" in static_entities(path)
+
+
+def test_a_run_with_wind_draws_it_as_an_arrow_at_the_vehicle_and_as_time_series(tmp_path, gusty_short):
+    from quadsim.output.recording import WIND_ARROW_GAP, WIND_ARROW_SCALE
+
+    r = gusty_short.result
+    path = tmp_path / "run.rrd"
+    write_recording(path, [gusty_short.record()], compare=False)
+    rows = rows_per_entity(path)
+    n = len(r.time)
+    for plot in WIND_PLOTS:
+        assert rows[f"/{plot.entity}"] == n, plot.entity
+    np.testing.assert_array_equal(scalars(path, "/plots/wind/components"), r.wind)
+    np.testing.assert_allclose(r.wind[:, 0], -3.0, atol=1e-12)  # 3 m/s from +x (direction 0)
+    speed = scalars(path, "/plots/wind/speed")
+    np.testing.assert_allclose(speed[:, 0], 3.0, atol=1e-12)
+    np.testing.assert_allclose(speed[:, 1], np.linalg.norm(r.velocity - r.wind, axis=1), rtol=1e-12)
+    assert series_style(path, "/plots/wind/speed")["names"] == ["‖w‖ [m/s]", "airspeed ‖v − w‖ [m/s]"]
+    # the arrow: one per tick, scaled by WIND_ARROW_SCALE, pointing downwind, its head just upwind of the vehicle
+    assert rows[f"/{bp.WIND_ARROW}"] == n
+    vectors = np.array(component(path, f"/{bp.WIND_ARROW}", "Arrows3D:vectors"))[:, 0]
+    origins = np.array(component(path, f"/{bp.WIND_ARROW}", "Arrows3D:origins"))[:, 0]
+    np.testing.assert_allclose(vectors, r.wind * WIND_ARROW_SCALE, atol=1e-6)  # float32
+    heads = origins + vectors
+    np.testing.assert_allclose(heads, r.position - WIND_ARROW_GAP * r.wind / 3.0, atol=1e-5)
+    labels = component(path, f"/{bp.WIND_ARROW}", "Arrows3D:labels")
+    assert labels[0] == ["wind 3.0 m/s"] and len(labels) == n
+    # no sensors: no measured series, no trail
+    assert not any(e.endswith("/measured") for e in rows) and f"/{bp.MEASURED_PATH}" not in static_entities(path)
+    assert "Wind" in bp.shown_tabs({bp.WIND}) and "State" not in bp.shown_tabs({bp.WIND})
+
+
+def test_a_plain_run_has_no_measured_series_no_wind_and_no_sensing_tabs(tmp_path, paper_short):
+    path = tmp_path / "run.rrd"
+    write_recording(path, [paper_short[0].record()], compare=False)
+    entities = set(rows_per_entity(path)) | static_entities(path)
+    for plot in [*SENSING_PLOTS, *WIND_PLOTS]:
+        assert f"/{plot.entity}" not in entities, plot.entity
+    assert not any(e.endswith("/measured") for e in entities)
+    assert f"/{bp.WIND_ARROW}" not in entities and f"/{bp.MEASURED_PATH}" not in entities
+    assert set(bp.shown_tabs()) == {"Tracking", "Attitude", "Controls", "Observer", "Sliding", "Rotors"}
+
+
+def test_the_3d_view_looks_across_the_strongest_wind():
+    default = np.array(bp.EYE_DIRECTION)
+    np.testing.assert_array_equal(bp.eye_direction(None), default)
+    for wind in ([-3.0, -8.0, 0.0], [-5.3, -2.9, 0.4], [2.0, 0.0, 0.0]):
+        eye = bp.eye_direction(np.array(wind))
+        assert abs(eye[:2] @ np.array(wind[:2])) < 1e-12, "the eye looks across the wind"
+        assert np.hypot(*eye[:2]) == pytest.approx(np.hypot(*default[:2])) and eye[2] == default[2]
+        assert eye[:2] @ default[:2] > 0, "of the two sides, the one nearer the default"
+
+
+def test_live_streaming_adds_the_wind_once_a_chunk_has_it(tmp_path):
+    """A gust that starts after the first chunk still gets its series, styled, in a live stream."""
+    import rerun as rr
+
+    from quadsim.output.recording import LiveViewer
+    from quadsim.sim.engine import CHUNK_TICKS
+
+    start = (CHUNK_TICKS + 100) * 0.001  # s: in the second chunk (1 kHz control)
+    # the breeze off, the gust alone, starting in the second chunk
+    scenario = load_scenario("gust_front_climb", [f"duration={start + 0.5}", "wind.0.speed=0",
+                                                  f"wind.1.start={start}"])  # fmt: skip
+    viewer = LiveViewer.__new__(LiveViewer)  # a viewer that writes a file instead of connecting
+    viewer.rec = rr.RecordingStream("quadsim", recording_id="live-test")
+    saved = tmp_path / "live.rrd"
+    viewer.rec.save(saved)
+    viewer._index, viewer._entities = {}, {}
+    viewer.start("eso-dsmc-pos", 0)
+    outcome = run_scenario(scenario, "eso-dsmc-pos", listener=lambda chunk: viewer.chunk("eso-dsmc-pos", chunk))
+    viewer.rec.flush()
+    viewer.rec.disconnect()
+    assert np.any(outcome.result.wind) and not np.any(outcome.result.wind[:CHUNK_TICKS])
+    rows = rows_per_entity(saved)
+    assert rows["/eso-dsmc-pos/plots/wind/components"] > 0 and rows[f"/eso-dsmc-pos/{bp.WIND_ARROW}"] > 0
+    assert series_style(saved, "/eso-dsmc-pos/plots/wind/components")["names"][0] == "eso-dsmc-pos: w_x [m/s]"

@@ -26,6 +26,11 @@ APPLICATION_ID = "quadsim"
 ARM_LENGTH = 0.2  # m, the vehicle's visual arms (assets/quadcopter)
 FORCE_ARROW_SCALE = 0.2  # m per N
 ANGULAR_ARROW_SCALE = 0.05  # m per rad/s²
+WIND_ARROW_SCALE = 0.15  # m per m/s: a 3 m/s breeze is 0.45 m, about the vehicle's span
+WIND_ARROW_GAP = 0.3  # m between the wind arrow's head and the vehicle's centre (arms of 0.2 m)
+MEASURED_TINT = 0.45  # toward white: the measured trail is faint beside the flown path (Rerun draws points opaque)
+MEASURED_RADIUS = -1.5  # UI points (negative: a size on screen): millimetres off the path, it still shows
+MEASURED_RATE = 50.0  # Hz of the measured trail's points: apart enough to read as points
 LIVE_RATE = 50.0  # Hz of simulated time streamed to a live viewer
 LIVE_FLUSH_TIMEOUT = 10.0  # s a live viewer gets to take the end of the stream
 SPAWN_GRACE = 1.5  # s a spawned viewer must stay up after it first answers (it binds before opening a window)
@@ -50,9 +55,31 @@ def _series_style(rec: rr.RecordingStream, path: str, names: Sequence[str], colo
     rec.log(path, rr.SeriesLines(names=list(names), colors=list(colors), widths=widths), static=True)
 
 
+def run_has(result: SimResult) -> set[str]:
+    """What a run has beyond the plain closed loop, decided on its values (as :func:`run_series` is).
+
+    :data:`blueprint.SENSORS` if the controller saw a state other than the true one (with
+    ``[sensors]`` or an estimator), :data:`blueprint.WIND` if the air at the vehicle moved.
+    """
+    has = set()
+    seen = (result.measured_position, result.measured_velocity, result.measured_quaternion, result.measured_omega_body)
+    true = (result.position, result.velocity, result.quaternion, result.omega_body)
+    if any(not np.array_equal(m, t, equal_nan=True) for m, t in zip(seen, true)):
+        has.add(bp.SENSORS)
+    if np.any(result.wind):
+        has.add(bp.WIND)
+    return has
+
+
+def _wrap(angle: np.ndarray) -> np.ndarray:
+    # A difference of two separately unwrapped angles may be off by whole turns.
+    return (angle + np.pi) % (2 * np.pi) - np.pi
+
+
 def _signals(result: SimResult) -> dict[str, np.ndarray]:
     """Each plot entity's values, shape (n, k), in the series order of :data:`blueprint.TABS`."""
     error = np.linalg.norm(result.position_error, axis=1)
+    airspeed = np.linalg.norm(result.velocity - result.wind, axis=1)
     return {
         "plots/position/x": result.position[:, :1],
         "plots/position/y": result.position[:, 1:2],
@@ -62,6 +89,14 @@ def _signals(result: SimResult) -> dict[str, np.ndarray]:
         "plots/attitude/roll": np.column_stack([result.euler[:, 0], result.desired_attitude[:, 0]]),
         "plots/attitude/pitch": np.column_stack([result.euler[:, 1], result.desired_attitude[:, 1]]),
         "plots/attitude/yaw": result.euler[:, 2:3],
+        **{f"plots/velocity/{a}": result.velocity[:, k : k + 1] for k, a in enumerate("xyz")},
+        **{f"plots/rate/{a}": result.omega_body[:, k : k + 1] for k, a in enumerate("pqr")},
+        "plots/estimation/position": result.measured_position - result.position,
+        "plots/estimation/velocity": result.measured_velocity - result.velocity,
+        "plots/estimation/attitude": _wrap(result.measured_euler - result.euler),
+        "plots/estimation/rate": result.measured_omega_body - result.omega_body,
+        "plots/wind/components": result.wind,
+        "plots/wind/speed": np.column_stack([np.linalg.norm(result.wind, axis=1), airspeed]),
         "plots/control/thrust": result.thrust[:, None],
         "plots/control/moment": result.moment,
         "plots/disturbance/roll": result.d_hat[:, :1],
@@ -75,6 +110,20 @@ def _signals(result: SimResult) -> dict[str, np.ndarray]:
         },
         "plots/rotors/thrust": np.column_stack([result.thrust, result.achieved_thrust]),
         "plots/rotors/moment": np.column_stack([result.moment, result.achieved_moment]),
+    }
+
+
+ANGLES = ("roll", "pitch", "yaw")
+
+
+def _measured_signals(result: SimResult) -> dict[str, np.ndarray]:
+    """What the controller saw of the true signals above, keyed by :attr:`blueprint.Plot.measured_entity`."""
+    m = bp.MEASURED
+    return {
+        **{f"plots/position/{a}/{m}": result.measured_position[:, k : k + 1] for k, a in enumerate("xyz")},
+        **{f"plots/attitude/{a}/{m}": result.measured_euler[:, k : k + 1] for k, a in enumerate(ANGLES)},
+        **{f"plots/velocity/{a}/{m}": result.measured_velocity[:, k : k + 1] for k, a in enumerate("xyz")},
+        **{f"plots/rate/{a}/{m}": result.measured_omega_body[:, k : k + 1] for k, a in enumerate("pqr")},
     }
 
 
@@ -96,12 +145,23 @@ def _plots() -> dict[str, bp.Plot]:
 
 
 def run_series(result: SimResult) -> set[str]:
-    """The plot entities a run has: a controller without an observer or sliding surfaces logs none of those.
+    """The entities a run has: a controller without an observer or sliding surfaces logs none of those.
 
     Decided on the run's values (not on the controller's name), so that a plug-in controller is
-    treated alike: an entity whose own series are never finite is left out.
+    treated alike: an entity whose own series are never finite is left out. The panels that need
+    sensors or wind (:attr:`blueprint.Plot.needs`), the measured series and trail and the wind
+    arrow are there only in runs that have them (:func:`run_has`).
     """
-    return {entity for entity, values in _signals(result).items() if len(values) == 0 or np.isfinite(values).any()}
+    has = run_has(result)
+    plots = _plots()
+    entities = {entity for entity, values in _signals(result).items()
+                if (not plots[entity].needs or plots[entity].needs in has)
+                and (len(values) == 0 or np.isfinite(values).any())}  # fmt: skip
+    if bp.SENSORS in has:
+        entities |= {*_measured_signals(result), bp.MEASURED_PATH}
+    if bp.WIND in has:
+        entities.add(bp.WIND_ARROW)
+    return entities
 
 
 def _style(plot: bp.Plot, controller: str, index: int, compare: bool) -> tuple[list[str], list, list[float]]:
@@ -143,6 +203,9 @@ def log_run_styles(rec: rr.RecordingStream, controller: str, index: int, compare
             colors += [bp.REFERENCE_COLOR]
             widths += [SERIES_WIDTH]
         _series_style(rec, prefix + entity, names, colors, widths)
+        if plot.measured and (entities is None or plot.measured_entity in entities):
+            names = [f"{controller}: {n}" if compare else n for n in plot.measured]
+            _series_style(rec, prefix + plot.measured_entity, names, [bp.measured_color(index, compare)] * len(names))
     rec.log(prefix + bp.QUAD, rr.TransformAxes3D(axis_length=0.4), static=True)
     _log_vehicle_geometry(rec, prefix + bp.QUAD, bp.PALETTE[index % len(bp.PALETTE)])
 
@@ -160,6 +223,9 @@ def log_run_columns(rec: rr.RecordingStream, result: SimResult, controller: str,
         if entity in reference and not compare:
             values = np.column_stack([values, reference[entity]]) if own else reference[entity]
         _scalars(rec, prefix + entity, t, values)
+    for entity, values in _measured_signals(result).items():
+        if entities is None or entity in entities:
+            _scalars(rec, prefix + entity, t, values)
     rec.send_columns(
         prefix + bp.QUAD,
         indexes=_times(t),
@@ -180,6 +246,24 @@ def log_run_columns(rec: rr.RecordingStream, result: SimResult, controller: str,
             indexes=_times(t),
             columns=rr.Arrows3D.columns(origins=result.position, vectors=world * ANGULAR_ARROW_SCALE),
         )
+    if bp.WIND_ARROW in entities if entities is not None else np.any(result.wind):
+        _log_wind_arrow(rec, prefix + bp.WIND_ARROW, result)
+
+
+def _log_wind_arrow(rec: rr.RecordingStream, path: str, result: SimResult) -> None:
+    # The air arrives at the vehicle: the arrow points downwind and ends just upwind of it, so that
+    # it reads as the wind blowing onto it, its head clear of the vehicle's body and of the force
+    # arrows, which start at the vehicle.
+    vectors = result.wind * WIND_ARROW_SCALE
+    speed = np.linalg.norm(result.wind, axis=1)
+    gap = result.wind * (WIND_ARROW_GAP / np.maximum(speed, 1e-9))[:, None]
+    rec.send_columns(
+        path,
+        indexes=_times(result.time),
+        columns=rr.Arrows3D.columns(origins=result.position - gap - vectors, vectors=vectors,
+                                    labels=[f"wind {s:.1f} m/s" for s in speed.tolist()]),
+    )  # fmt: skip
+    rec.log(path, rr.Arrows3D.from_fields(colors=[bp.WIND_COLOR], radii=[0.012], show_labels=True), static=True)
 
 
 def log_references(rec: rr.RecordingStream, result: SimResult) -> None:
@@ -203,6 +287,12 @@ def _log_vehicle_geometry(rec: rr.RecordingStream, path: str, color) -> None:
 
 
 FLOOR_Z = -0.5  # m, the floor of assets/quadcopter/scene.xml
+
+
+def strongest_wind(results: Sequence[SimResult]) -> np.ndarray | None:
+    """The strongest wind sample of the runs, m/s, world, shape (3,); None if the air never moved."""
+    winds = [r.wind[np.argmax(np.linalg.norm(r.wind, axis=1))] for r in results if len(r.wind) and np.any(r.wind)]
+    return max(winds, key=lambda w: float(np.linalg.norm(w))) if winds else None
 
 
 def flight_bounds(results: Sequence[SimResult]) -> np.ndarray:
@@ -233,6 +323,13 @@ def log_scene(rec: rr.RecordingStream, results: Sequence[SimResult], compare: bo
         rec.log(bp.run_prefix(controller, compare) + bp.FLOWN_PATH,
                 rr.LineStrips3D([result.position[::10]], colors=[bp.PALETTE[i % len(bp.PALETTE)]], radii=0.01),
                 static=True)  # fmt: skip
+        if bp.SENSORS in run_has(result):
+            step = max(1, round(1.0 / (MEASURED_RATE * result.control_period)))
+            points = result.measured_position[::step]
+            points = points[np.isfinite(points).all(axis=1)]
+            color = bp.mix(bp.measured_color(i, compare), MEASURED_TINT)
+            trail = rr.Points3D(points, colors=[color], radii=MEASURED_RADIUS, point_shading="flat")
+            rec.log(bp.run_prefix(controller, compare) + bp.MEASURED_PATH, trail, static=True)
 
 
 SUMMARY_COLUMNS = (
@@ -298,7 +395,13 @@ def write_recording(path: Path, records: Sequence[RunRecord], *, compare: bool) 
     results = [r.result for r in records]
     rec = _new_stream(f"{records[0].scenario}:{'+'.join(controllers)}:{time.time_ns()}")
     tmp = path.with_name(f".{path.name}.tmp")
-    rec.save(tmp, default_blueprint=bp.build_blueprint(controllers, compare, flight_bounds(results)))
+    has = set().union(*(run_has(r) for r in results))
+    rec.save(
+        tmp,
+        default_blueprint=bp.build_blueprint(
+            controllers, compare, flight_bounds(results), has, strongest_wind(results)
+        ),
+    )
     try:
         log_scene(rec, results, compare, controllers)
         for i, r in enumerate(records):
@@ -438,9 +541,13 @@ class LiveViewer:
 
     def chunk(self, controller: str, result: SimResult) -> None:
         """Stream one chunk of a run (decimated)."""
-        if controller not in self._entities:
-            self._entities[controller] = run_series(result)
-            log_run_styles(self.rec, controller, self._index.get(controller, 0), True, self._entities[controller])
+        # A run's entities grow as its chunks show them (wind that starts late, say): a new entity's
+        # style goes with the first chunk that has it.
+        entities = run_series(result)
+        new = entities - self._entities.get(controller, set())
+        if new:
+            self._entities[controller] = self._entities.get(controller, set()) | new
+            log_run_styles(self.rec, controller, self._index.get(controller, 0), True, new)
         step = max(1, round(1.0 / (LIVE_RATE * result.control_period)))
         log_run_columns(self.rec, _decimate(result, step), controller, True, self._entities[controller])
 
@@ -453,7 +560,10 @@ class LiveViewer:
             log_references(self.rec, results[0])
         self.rec.log(bp.INFO, rr.TextDocument(info_markdown(records), media_type=rr.MediaType.MARKDOWN),
                      static=True)  # fmt: skip
-        self.rec.send_blueprint(bp.build_blueprint(controllers, True, flight_bounds(results)))
+        has = set().union(*(run_has(r) for r in results))
+        self.rec.send_blueprint(
+            bp.build_blueprint(controllers, True, flight_bounds(results), has, strongest_wind(results))
+        )
         self._flush()
 
     def _flush(self) -> None:
