@@ -33,6 +33,14 @@ SAMPLES = [
         "seed=5",
         "plant.parasitic_drag=0.05",
     ],
+    [  # wind that depends on where the vehicle is: fronts, frozen turbulence with shear
+        "wind=[{kind='gust', speed=4, direction=2.0, start=0.8, duration=0.6, front_speed=3},"
+        " {kind='ramp', speed=2, direction=-1.0, start=0.3, ramp=0.4, front_speed=5},"
+        " {kind='dryden', speed=5, direction=0.3, shear=true}]",
+        "initial.position=[1.0, -0.5, 1.5]",
+        "seed=6",
+        "plant.parasitic_drag=0.05",
+    ],
 ]
 
 

@@ -145,6 +145,12 @@ BAD_FILES = [
     ("unknown estimator", 'estimator = "ukf"\n' + BASE, r"estimator: unknown estimator 'ukf'"),
     ("dryden too high", BASE + '\n[[wind]]\nkind = "dryden"\nspeed = 3\naltitude = 2000\n',
      r"wind\.0\.altitude: must be ≤ 305"),
+    ("front that stands still", BASE + '\n[[wind]]\nkind = "gust"\nspeed = 3\nstart = 1\nduration = 1\n'
+     'front_speed = 0\n', r"wind\.0\.front_speed: must be > 0"),
+    ("front on a steady wind", BASE + '\n[[wind]]\nkind = "constant"\nspeed = 3\nfront_speed = 2\n',
+     r"wind\.0\.front_speed: unknown field"),
+    ("shear not a flag", BASE + '\n[[wind]]\nkind = "dryden"\nspeed = 3\nshear = "log"\n',
+     r"wind\.0\.shear: expected true or false"),
 ]  # fmt: skip
 
 

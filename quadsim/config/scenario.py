@@ -411,6 +411,12 @@ class _Table:
             raise ConfigError(f"must be between {minimum} and {maximum}, got {value}", field=self.field(key))
         return value
 
+    def boolean(self, key: str, default: Any = ...) -> bool:
+        value = self.get(key, default)
+        if not isinstance(value, bool):
+            raise ConfigError(f"expected true or false, got {_describe(value)}", field=self.field(key))
+        return value
+
     def string(self, key: str, default: Any = ...) -> str:
         value = self.get(key, default)
         if not isinstance(value, str):
@@ -751,18 +757,24 @@ def _wind(value: Any, seed: int, initial: InitialCondition) -> tuple[Wind, ...]:
             out.append(ConstantWind(speed, direction, start, end))
         elif kind == "ramp":
             out.append(RampWind(speed, direction, t.number("start", 0.0, minimum=0.0),
-                                t.number("ramp", 0.0, minimum=0.0)))  # fmt: skip
+                                t.number("ramp", 0.0, minimum=0.0), _front_speed(t)))  # fmt: skip
         elif kind == "gust":
-            out.append(GustWind(speed, direction, t.number("start", minimum=0.0),
-                                t.number("duration", positive=True, maximum=_MAX_DURATION)))  # fmt: skip
+            duration = t.number("duration", positive=True, maximum=_MAX_DURATION)
+            out.append(GustWind(speed, direction, t.number("start", minimum=0.0), duration, _front_speed(t)))
         elif kind == "dryden":
             default_altitude = min(max(initial.position[2], 3.05), 305.0)
             altitude = t.number("altitude", default_altitude, minimum=3.05, maximum=305.0)
-            out.append(DrydenWind(speed, direction, altitude, _entry_seed(seed, 1000 + i)))
+            out.append(DrydenWind(speed, direction, altitude, _entry_seed(seed, 1000 + i), t.boolean("shear", False)))
         else:
             raise ConfigError(f"unknown kind {kind!r}; use one of {', '.join(WIND_KINDS)}", field=t.field("kind"))
         t.finish()
     return tuple(out)
+
+
+def _front_speed(t: _Table) -> float | None:
+    # m/s of a ramp's or gust's front; none: the whole air changes at once.
+    t.used.add("front_speed")
+    return t.number("front_speed", positive=True, maximum=1000.0) if "front_speed" in t.data else None
 
 
 def _payloads(value: Any, plant: PlantOverrides, vehicle: str) -> tuple[Payload, ...]:

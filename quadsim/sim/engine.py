@@ -9,7 +9,9 @@ one for one vehicle (plain floats, the fast path of ``quadsim run``) and a vecto
 scored and recorded by the same code, chunk by chunk.
 
 The command is held (zero-order hold) over the physics steps of a control period; rotors, the
-disturbance and faults act on every physics step. A run ends as *diverged* at the first tick that
+disturbance, faults and wind act on every physics step. Wind that depends on where the vehicle is
+(fronts, frozen turbulence: :mod:`quadsim.world.wind`) is added at its position on each physics step
+by a thin wrapper of the plant's step, only in runs that have such wind. A run ends as *diverged* at the first tick that
 breaks a limit (:mod:`quadsim.sim.limits`), and as *failed* at the first tick whose controller
 raises or returns a command that is not finite; either way its record is kept up to that tick.
 
@@ -42,7 +44,7 @@ from quadsim.vehicle.rotors import Allocator, RotorStage, hover_thrusts
 from quadsim.world.disturbances import Disturbance, sample_disturbances_many
 from quadsim.world.faults import Payload, RotorFault, sample_effectiveness
 from quadsim.world.references import Reference, ReferenceTrajectory
-from quadsim.world.wind import Wind, WindField
+from quadsim.world.wind import LocalWinds, Wind, WindField
 
 CHUNK_TICKS = 4096  # per chunk for one vehicle: long enough to amortize the vectorized work per chunk
 CHUNK_ELEMENTS = 2**17  # ticks × vehicles per chunk: bounds a batch's record memory (about 50 MB)
@@ -174,7 +176,10 @@ def simulate(
     alive = np.ones(n, dtype=bool)
     chunks: list[_Chunk] = []
     one = n == 1
-    winds = [WindField(r.wind, config.timestep) for r in runs]  # stateful (turbulence): one per vehicle and run
+    # Stateful (turbulence): one per vehicle and run. The part that depends on where a vehicle is
+    # goes in on every physics step, only if an entry has one (uniform winds keep the plain step).
+    winds = [WindField(r.wind, config.timestep, r.initial.position) for r in runs]
+    at_vehicle = _WindAtVehicle(plant, winds) if any(w.local for w in winds) else None
     sensed = [not r.sensors.perfect or r.estimator != "none" for r in runs]
     if any(sensed) and not one:
         raise ValueError("the vectorized engine has no sensing stage yet: fly vehicles with [sensors] or an "
@@ -210,17 +215,20 @@ def simulate(
                 trajectories = _sample_references(runs, times)
                 world = _sample_world(runs, winds, physics_times)
                 effectiveness = _sample_faults(runs, physics_times)
+                stepped = plant if at_vehicle is None else at_vehicle.bind(physics_times, world)
                 if one:
                     noise = draw_block(noise_rng, runs[0].sensors, len(ticks), dt) if sensing else None
                     chunk, warned, failure = _ticks_one(
-                        plant, law, allocator, rotors, times, trajectories[0], world, effectiveness, n_sub, sensing,
+                        stepped, law, allocator, rotors, times, trajectories[0], world, effectiveness, n_sub, sensing,
                         noise, per_rotor,
                     )  # fmt: skip
                 else:
                     # A diverging vehicle's law may overflow; its record has ended, the others are unaffected.
                     with np.errstate(over="ignore", invalid="ignore", divide="ignore"):
-                        chunk, warned, failure = _ticks_many(plant, law, allocator, rotors, times, trajectories,
+                        chunk, warned, failure = _ticks_many(stepped, law, allocator, rotors, times, trajectories,
                                                              world, effectiveness, n_sub, per_rotor)  # fmt: skip
+                if at_vehicle is not None:
+                    at_vehicle.finish()
                 with np.errstate(over="ignore", invalid="ignore"):
                     chunk.finish(trajectories, world[::n_sub], rotors, lo, hi)
                     if chunk.length:
@@ -441,6 +449,59 @@ def _ticks_many(plant, law, allocator, rotors, times, trajectories, world, effec
         thrusts = commands
         achieved = outputs_tnf[:, :, 0:4]
     return _Chunk(t_count, states.transpose(0, 2, 1), outputs_tnf, commands, thrusts, achieved), False, failure
+
+
+class _WindAtVehicle:
+    """The plant as the per-tick loops step it when some wind depends on position (:mod:`quadsim.world.wind`).
+
+    Each physics step first adds the local wind at the vehicle's current position to the world row,
+    so the loops stay as they are; the plant's other methods are its own. One vehicle: plain floats,
+    and the added winds go into the chunk's world array (the record) once at :meth:`finish`. N
+    vehicles: in place, into the world row, which is a view of that array.
+    """
+
+    def __init__(self, plant: Any, winds: Sequence[WindField]) -> None:
+        self.n = plant.n
+        self.read_state, self.read_states, self.warnings = plant.read_state, plant.read_states, plant.warnings
+        self._plant_step, self._plant_step_many = plant.step, plant.step_many
+        self._position, self._positions = plant.read_position, plant.positions
+        self._at = winds[0].at
+        self._many = LocalWinds(winds) if plant.n > 1 else None
+        self._times: list[float] = []
+        self._world = np.zeros((0, 1, 9))
+        self._added: list[tuple[float, float, float]] = []
+        self.step: Callable[[float, float, float, float, Sequence[float]], None] = plant.step  # until bind
+
+    def bind(self, times: np.ndarray, world: np.ndarray) -> _WindAtVehicle:
+        """Start a chunk: its physics step times (s, shape (T,)) and world rows (shape (T, N, 9))."""
+        self._times, self._world, self._k = times.tolist(), world, 0
+        self._added = added = []
+        # One vehicle's step as a closure over locals: it runs on every physics step.
+        next_time = iter(self._times).__next__
+        keep, position, at, plant_step = added.append, self._position, self._at, self._plant_step
+
+        def step(thrust: float, mx: float, my: float, mz: float, row: Sequence[float]) -> None:
+            x, y, z = position()
+            wx, wy, wz = at(next_time(), x, y, z)
+            keep((wx, wy, wz))
+            plant_step(thrust, mx, my, mz, (row[0], row[1], row[2], row[3], row[4], row[5], row[6] + wx,
+                                            row[7] + wy, row[8] + wz))  # fmt: skip
+
+        self.step = step
+        return self
+
+    def step_many(self, wrench: np.ndarray, world: np.ndarray) -> None:
+        """The plant's step_many with the local wind added to ``world``'s air velocity in place."""
+        k = self._k
+        self._k = k + 1
+        assert self._many is not None
+        self._many.add(self._times[k], self._positions(), world[:, 6:9])
+        self._plant_step_many(wrench, world)
+
+    def finish(self) -> None:
+        """End a chunk: one vehicle's added winds go into the world array that the record reads."""
+        if self._added:
+            self._world[: len(self._added), 0, 6:9] += _as_array(self._added, 3)
 
 
 class _Repeat:

@@ -48,6 +48,12 @@ class Plant(Protocol):
     def read_states(self) -> VehicleState:
         """Every vehicle's state; the fields are arrays of shape (N,)."""
 
+    def read_position(self) -> list[float]:
+        """Vehicle 0's centre of mass x, y, z, world, m (what a wind that depends on position needs)."""
+
+    def positions(self) -> np.ndarray:
+        """Every vehicle's centre of mass, world, m, shape (N, 3): a view, valid until the next step."""
+
     def step(self, thrust: float, mx: float, my: float, mz: float, world: Sequence[float]) -> None:
         """One physics step of vehicle 0 under the rotors' wrench (thrust along body z, N; body moments,
         N·m) and the world (9 values: disturbance roll, pitch, yaw rad/s² about body axes; force x, y, z
@@ -109,6 +115,8 @@ class MujocoPlant:
         self._v0 = self.data.qvel[0:6]
         self._quat0 = self._q0[3:7]
         self._xfrc0 = self.data.xfrc_applied[1]
+        self._position0 = self._q0[0:3]
+        self._positions = self._qpos[:, 0:3]
         self._yaw = np.zeros(n)
         self._yaw0 = 0.0
         self.warnings: list[str] = []
@@ -149,6 +157,10 @@ class MujocoPlant:
         # tuple.__new__ skips the NamedTuple's Python-level __new__: half the cost per tick.
         return _new_tuple(VehicleState, (x, y, z, vx, vy, vz, qw, qx, qy, qz, wx, wy, wz, roll, pitch, yaw,
                                          roll_rate, pitch_rate, yaw_rate))  # fmt: skip
+
+    def read_position(self) -> list[float]:
+        """Vehicle 0's centre of mass x, y, z, world, m."""
+        return self._position0.tolist()
 
     def step(self, thrust: float, mx: float, my: float, mz: float, world: Sequence[float]) -> None:
         """One physics step of vehicle 0 under the rotors' wrench and the world (see :class:`Plant`)."""
@@ -195,6 +207,10 @@ class MujocoPlant:
         yaw_rate = (sr * wy + cr * wz) / cp
         return VehicleState(x, y, z, vx, vy, vz, qw, qx, qy, qz, wx, wy, wz, roll, pitch, yaw,
                             roll_rate, pitch_rate, yaw_rate)  # fmt: skip
+
+    def positions(self) -> np.ndarray:
+        """Every vehicle's centre of mass, world, m, shape (N, 3) (a view of MuJoCo's qpos)."""
+        return self._positions
 
     def step_many(self, wrench: np.ndarray, world: np.ndarray) -> None:
         """One physics step of every vehicle (shapes in :class:`Plant`)."""
@@ -299,6 +315,14 @@ class IdealPlant:
         qw, qx, qy, qz = euler_to_quat(roll, pitch, yaw)
         wx, wy, wz = euler_rates_to_body_rates(roll, pitch, droll, dpitch, dyaw)
         return VehicleState(x, y, z, vx, vy, vz, qw, qx, qy, qz, wx, wy, wz, roll, pitch, yaw, droll, dpitch, dyaw)
+
+    def read_position(self) -> list[float]:
+        """Vehicle 0's centre of mass x, y, z, world, m."""
+        return self._x[0, 0:3].tolist()
+
+    def positions(self) -> np.ndarray:
+        """Every vehicle's centre of mass, world, m, shape (N, 3) (a view; each step makes a new state)."""
+        return self._x[:, 0:3]
 
     def _derivative(self, x: np.ndarray, angular: np.ndarray, force: np.ndarray, air: np.ndarray) -> np.ndarray:
         roll, pitch, yaw = x[:, 6], x[:, 7], x[:, 8]

@@ -1,9 +1,38 @@
-"""Wind: an air-velocity field that acts on the vehicle through its drag on the airspeed v − w.
+"""Wind: an air-velocity field w(t, p) that acts on the vehicle through its drag on the airspeed v − w.
 
-Every kind gives the air velocity in world axes (ENU, m/s) as a function of time, uniform in
-space; what is known ahead is sampled in blocks of physics steps, like disturbances. ``speed`` is
-in m/s and ``direction`` is the heading the wind blows *from*, in rad, measured like yaw (from +x,
-counter-clockwise): a wind from direction ψ moves the air towards ψ + π, ``w = −speed·(cos ψ, sin ψ, 0)``.
+Air velocity is in world axes (ENU, m/s). ``speed`` is in m/s and ``direction`` is the heading the
+wind blows *from*, in rad, measured like yaw (from +x, counter-clockwise): a wind from direction ψ
+moves the air towards ψ + π, along the downwind unit vector ``û = −(cos ψ, sin ψ, 0)``.
+
+A field is split in two, so that what does not depend on position stays as cheap as it was:
+
+- the *uniform* part, a function of time only (constant winds, ramps and gusts without a front, the
+  Dryden mean wind without shear), sampled ahead in blocks of physics steps like disturbances
+  (:meth:`WindField.next`);
+- the *local* part, which depends on where the vehicle is, evaluated by the engine at the vehicle's
+  position on every physics step (:meth:`WindField.at` for one vehicle, :class:`LocalWinds` for N).
+
+Position enters three ways, each only where an entry asks for it or the physics needs it:
+
+**Fronts.** A ramp or gust with ``front_speed`` c is a front that travels downwind at c and passes
+the world origin at ``start``: a vehicle at p meets it at ``start + (p·û)/c``, i.e. it feels the
+uniform profile at the delayed time ``t − (p·û)/c``. (Without ``front_speed`` the whole air changes at
+once, as before.) A gust of ``duration`` T is then a spatial wave of length c·T.
+
+**Frozen turbulence (Taylor's hypothesis).** Dryden turbulence is a frozen pattern carried past the
+vehicle by the mean wind V = max(W20, 0.5 m/s) (the V of the shaping filters below). It is generated
+as a time series f(τ) on the wind line through the vehicle's starting point p₀, and the vehicle at p
+meets the pattern that passed p₀ earlier: ``w_turb(t, p) = f(t − ((p − p₀)·û)/V)``. A hovering vehicle
+sees f(t), flying upwind it meets the eddies sooner (higher frequencies), drifting with the air it
+sees them frozen. The pattern is uniform across the wind and with height (the Dryden model is one-
+dimensional); before τ = 0 it holds its first value (the filters start at rest).
+
+**Shear** (Dryden entries with ``shear = true``). The mean wind follows MIL-HDBK-1797's low-altitude
+logarithmic profile at the vehicle's height h = z (m above the ground plane z = 0):
+``W(h) = W20·ln(h/z₀)/ln(20 ft/z₀)``, z₀ = 0.15 ft (0.0457 m; Category C, terminal flight phases),
+W = 0 below z₀, and held at its 1000-ft value above (the top of the low-altitude model). The
+turbulence's intensities and length scales stay those of the entry's ``altitude``: its filters cannot
+change with height without breaking the frozen pattern.
 
 Dryden turbulence follows the MIL-HDBK-1797 low-altitude model (below 1000 ft): the intensities
 and length scales come from the altitude h and the wind speed at 20 ft, W20,
@@ -11,8 +40,8 @@ and length scales come from the altitude h and the wind speed at 20 ft, W20,
     σ_w = 0.1·W20,   σ_u = σ_v = σ_w / (0.177 + 0.000823·h)^0.4
     L_w = h,         L_u = L_v = h / (0.177 + 0.000823·h)^1.2      (h, L in ft)
 
-and the shaping filters (V: the airspeed; for a hovering vehicle, frozen turbulence carried by the
-mean wind, so V = W20, at least 0.5 m/s)
+and the shaping filters (V: the speed the frozen pattern passes at, the mean wind, V = W20, at least
+0.5 m/s)
 
     H_u(s) = σ_u·√(2L_u/(πV)) / (1 + (L_u/V)s)
     H_v(s) = σ_v·√(L_v/(πV))·(1 + (√3·L_v/V)s) / (1 + (L_v/V)s)²     (and H_w alike with L_w, σ_w)
@@ -34,6 +63,10 @@ from quadsim.world.faults import ramp_progress
 
 FEET = 0.3048  # m per ft
 WIND_KINDS = ("constant", "ramp", "gust", "dryden")
+ROUGHNESS = 0.15 * FEET  # m, z₀ of MIL-HDBK-1797's shear profile (Category C)
+SHEAR_TOP = 1000.0 * FEET  # m, the top of the low-altitude model: the profile holds its value above
+MIN_CONVECTION = 0.5  # m/s, the least mean wind that carries frozen turbulence (and the filters' V)
+MAX_LEAD = 600.0  # s a vehicle may run ahead of the pattern at its start (one that diverges goes anywhere)
 
 
 def _direction_vector(direction: float) -> np.ndarray:
@@ -69,14 +102,16 @@ class RampWind:
     Attributes:
       speed: final speed, m/s.
       direction: heading the wind blows from, rad.
-      start: s.
+      start: s (with a front: when it passes the world origin).
       ramp: s (0: a step).
+      front_speed: m/s (> 0): a front that travels downwind at this speed; None: uniform in space.
     """
 
     speed: float
     direction: float
     start: float = 0.0
     ramp: float = 0.0
+    front_speed: float | None = None
 
     def sample(self, time: np.ndarray, out: np.ndarray) -> None:
         """Add the air velocity at ``time`` into ``out``."""
@@ -91,14 +126,17 @@ class GustWind:
     Attributes:
       speed: peak speed, m/s.
       direction: heading the gust blows from, rad.
-      start: s.
+      start: s (with a front: when it passes the world origin).
       duration: s (> 0).
+      front_speed: m/s (> 0): a front that travels downwind at this speed (the gust is a wave of
+        length ``front_speed·duration``); None: uniform in space.
     """
 
     speed: float
     direction: float
     start: float
     duration: float
+    front_speed: float | None = None
 
     def sample(self, time: np.ndarray, out: np.ndarray) -> None:
         """Add the air velocity at ``time`` into ``out``."""
@@ -114,14 +152,22 @@ class DrydenWind:
     Attributes:
       speed: W20, the mean wind speed at 20 ft (6.1 m), m/s.
       direction: heading the wind blows from, rad.
-      altitude: h, m (3.05 m … 305 m, the model's low-altitude range).
+      altitude: h, m (3.05 m … 305 m, the model's low-altitude range): the turbulence's intensities
+        and length scales.
       seed: seed of the noise (derived from the scenario seed and the entry).
+      shear: the mean wind follows the logarithmic profile at the vehicle's height (else W20 everywhere).
     """
 
     speed: float
     direction: float
     altitude: float
     seed: int
+    shear: bool = False
+
+    @property
+    def convection(self) -> float:
+        """V, m/s: the speed the frozen turbulence passes at (the shaping filters' airspeed)."""
+        return max(self.speed, MIN_CONVECTION)
 
     def intensities(self) -> tuple[float, float, float]:
         """σ_u, σ_v, σ_w, m/s."""
@@ -137,66 +183,65 @@ class DrydenWind:
         return l_uv * FEET, l_uv * FEET, h * FEET
 
     def generator(self, timestep: float) -> DrydenGenerator:
-        """A stateful generator of this wind's air velocity, sampled in consecutive blocks."""
+        """This turbulence's frozen pattern, generated as far as it is asked for."""
         return DrydenGenerator(self, timestep)
 
 
 class DrydenGenerator:
-    """Samples a :class:`DrydenWind` in consecutive blocks of physics steps (its filter state carries over).
+    """The frozen turbulence pattern of a :class:`DrydenWind` as a time series f(τ) at its reference point.
 
-    The filters run at ``SAMPLE_PERIOD`` (or the physics step, if longer) and are interpolated
-    linearly to the physics steps: the turbulence's bandwidth, V/L, is a fraction of a hertz, so
-    100 Hz resolves it and costs a tenth of running the filters at 1 kHz.
+    Samples f(k·period), k = 0, 1, …, in world axes, are generated in order as far as they are asked
+    for (the filter state carries over, so they do not depend on how they are asked) and kept, since
+    a vehicle downwind of the reference point meets the pattern late. Between samples f is linear.
+    The filters run at ``SAMPLE_PERIOD`` (or the physics step, if longer): the turbulence's bandwidth,
+    V/L, is a fraction of a hertz, so 100 Hz resolves it and costs a tenth of running them at 1 kHz.
 
     Args:
       wind: the turbulence.
       timestep: physics step, s.
+
+    Attributes:
+      period: s between samples.
+      values: f's x, y and z samples, m/s, three lists of floats (read, linearly interpolated, by
+        :meth:`WindField.at` and :class:`LocalWinds`; f(τ) = f(0) for τ < 0).
     """
 
     SAMPLE_PERIOD = 0.01  # s
+    BLOCK = 128  # samples generated at least per extension (1.28 s)
 
     def __init__(self, wind: DrydenWind, timestep: float):
         self.wind = wind
         self.period = max(self.SAMPLE_PERIOD, timestep)
+        self.inverse_period = 1.0 / self.period
         self.rng = np.random.default_rng(wind.seed)
-        v = max(wind.speed, 0.5)
+        v = wind.convection
         (su, sv, sw), (lu, lv, lw) = wind.intensities(), wind.length_scales()
         p = self.period
         self._channels = [_first_order(su, lu, v, p), _second_order(sv, lv, v, p), _second_order(sw, lw, v, p)]
         self._state = [[0.0] * len(c[2]) for c in self._channels]
-        heading = _direction_vector(wind.direction)
-        # Axes of the turbulence: u along the mean wind, v across it (to the left), w up.
-        self._axes = np.array([heading, [-heading[1], heading[0], 0.0], [0.0, 0.0, 1.0]])
-        self._mean = wind.speed * heading
-        self._times = np.zeros(0)
-        self._values = np.zeros((0, 3))
+        # Axes of the turbulence: u along the mean wind (the heading h), v across it (to the left), w up.
+        self._heading = _direction_vector(wind.direction)[:2].tolist()
+        self.values: tuple[list[float], list[float], list[float]] = ([], [], [])
 
-    def _extend(self, until: float) -> None:
-        # Generate filter samples k·period up to past ``until``; keep the last two, which bracket the
-        # physics steps between the previous block's end and the first new sample.
-        have = len(self._times)
-        first = round(self._times[-1] / self.period) + 1 if have else 0
-        last = math.floor(until / self.period) + 1
-        count = last - first + 1
-        if count <= 0:
+    def __len__(self) -> int:
+        return len(self.values[0])
+
+    def extend(self, count: int) -> None:
+        """Generate at least ``count`` samples in all (in blocks of :data:`BLOCK`)."""
+        count = max(count - len(self), 0)
+        if count == 0:
             return
+        count = max(count, self.BLOCK)
         # White noise of intensity π (the Dryden forms above are one-sided spectra: ∫₀^∞ Φ dω = σ² needs
         # q = π), held over a sample period: variance π/period.
         noise = (self.rng.standard_normal((count, 3)) * math.sqrt(math.pi / self.period)).T.tolist()
-        components = np.empty((count, 3))
-        for k, ((ad, bd, c), x, n) in enumerate(zip(self._channels, self._state, noise)):
-            components[:, k] = _run_filter(ad, bd, c, x, n)
-        values = self._mean + components @ self._axes
-        times = np.arange(first, last + 1) * self.period
-        self._times = np.concatenate([self._times[-2:], times])
-        self._values = np.concatenate([self._values[-2:], values])
-
-    def next(self, time: np.ndarray) -> np.ndarray:
-        """The air velocity at physics step times (consecutive blocks, s, shape (n,)), m/s, shape (n, 3)."""
-        if len(time) == 0:
-            return np.zeros((0, 3))
-        self._extend(float(time[-1]))
-        return np.column_stack([np.interp(time, self._times, self._values[:, k]) for k in range(3)])
+        u, v, w = (np.array(_run_filter(ad, bd, c, x, n)) for (ad, bd, c), x, n in zip(self._channels, self._state,
+                                                                                      noise))  # fmt: skip
+        # To world axes, element by element (a matrix product may round differently with the block's size).
+        hx, hy = self._heading
+        self.values[0].extend((u * hx - v * hy).tolist())
+        self.values[1].extend((u * hy + v * hx).tolist())
+        self.values[2].extend(w.tolist())
 
 
 def _run_filter(ad: list, bd: list, c: list, x: list, noise: list) -> list[float]:
@@ -257,27 +302,303 @@ def _zoh(a: np.ndarray, b: np.ndarray, dt: float) -> tuple[np.ndarray, np.ndarra
 Wind = ConstantWind | RampWind | GustWind | DrydenWind
 
 
+def _has_front(wind: Wind) -> bool:
+    return isinstance(wind, (RampWind, GustWind)) and wind.front_speed is not None
+
+
+def is_local(wind: Wind) -> bool:
+    """Whether an entry depends on the vehicle's position (a front, or turbulence)."""
+    return _has_front(wind) or isinstance(wind, DrydenWind)
+
+
+def shear_level(height: float) -> float:
+    """W(h)/W20 of MIL-HDBK-1797's logarithmic profile at height h (m above z = 0); 0 below z₀, held above 1000 ft."""
+    h = height if height > ROUGHNESS else ROUGHNESS  # and z₀ if h is not a number
+    if h > SHEAR_TOP:
+        h = SHEAR_TOP
+    return math.log(h * _INVERSE_ROUGHNESS) * _INVERSE_LOG_20FT
+
+
+_INVERSE_ROUGHNESS = 1.0 / ROUGHNESS
+_INVERSE_LOG_20FT = 1.0 / math.log(20.0 * FEET / ROUGHNESS)
+
+
 class WindField:
-    """The sum of a scenario's wind entries, sampled in consecutive blocks of physics steps.
+    """One vehicle's wind: the sum of a scenario's entries, w(t, p) = uniform(t) + local(t, p).
+
+    The engine samples the uniform part ahead with :meth:`next` and adds the local part at the
+    vehicle's position on every physics step with :meth:`at` (only if :attr:`local`).
 
     Args:
       entries: the wind entries.
       timestep: physics step, s.
+      origin: the vehicle's starting position, world, m: the point of the wind line the Dryden
+        turbulence is generated on.
     """
 
-    def __init__(self, entries: Sequence[Wind], timestep: float):
+    def __init__(self, entries: Sequence[Wind], timestep: float,
+                 origin: Sequence[float] = (0.0, 0.0, 0.0)):  # fmt: skip
         self.entries = tuple(entries)
-        self._generators = [w.generator(timestep) for w in self.entries if isinstance(w, DrydenWind)]
-        self._deterministic = [w for w in self.entries if not isinstance(w, DrydenWind)]
+        self.origin = (float(origin[0]), float(origin[1]), float(origin[2]))
+        self._uniform = [w for w in self.entries if not is_local(w)]
+        self.fronts = tuple(w for w in self.entries if _has_front(w))
+        self.turbulence = tuple(w.generator(timestep) for w in self.entries if isinstance(w, DrydenWind))
+        # Plain-float constants of the local part, per front and per turbulence entry.
+        self._front_terms = [(isinstance(w, GustWind), (_gust_row if isinstance(w, GustWind) else _ramp_row)(w))
+                             for w in self.fronts]  # fmt: skip
+        self._turbulence_terms = []
+        for g in self.turbulence:
+            ux, uy = _direction_vector(g.wind.direction)[:2].tolist()
+            v = g.wind.convection
+            mean = g.wind.speed if g.wind.shear else 0.0
+            self._turbulence_terms.append((ux / v, uy / v, g, mean * ux, mean * uy))
+        self.local = bool(self.fronts or self.turbulence)
 
     def __bool__(self) -> bool:
         return bool(self.entries)
 
     def next(self, time: np.ndarray) -> np.ndarray:
-        """Air velocity at the next block of physics step times (s, shape (n,)), world axes, m/s, shape (n, 3)."""
+        """The uniform part at times (s, shape (n,); a block of physics steps), world axes, m/s, shape (n, 3)."""
         out = np.zeros((len(time), 3))
-        for w in self._deterministic:
+        for w in self._uniform:
             w.sample(time, out)
-        for g in self._generators:
-            out += g.next(time)
+        for g in self.turbulence:  # the mean wind, where it is the same everywhere
+            if not g.wind.shear:
+                out += g.wind.speed * _direction_vector(g.wind.direction)
         return out
+
+    def at(self, t: float, x: float, y: float, z: float) -> tuple[float, float, float]:
+        """The local part at time t (s) and position (x, y, z) (world, m), world axes, m/s; plain floats."""
+        wx = wy = wz = 0.0
+        for gust, (start, length, speed, rate, inverse_speed, ux, uy) in self._front_terms:
+            # The profile at the time the front passed the origin, t − (p·û)/c; a = that time − start.
+            a = t - (x * ux + y * uy) * inverse_speed - start
+            # Written so that a position that is not finite (a diverging vehicle) makes no wind.
+            if gust:
+                level = speed * (1.0 - math.cos(a * rate)) if 0.0 < a <= length else 0.0
+            elif rate:
+                r = a * rate
+                level = speed if r >= 1.0 else speed * r if r > 0.0 else 0.0
+            else:
+                level = speed if a > 0.0 else 0.0
+            wx += level * ux
+            wy += level * uy
+        x0, y0, _ = self.origin
+        for ux_v, uy_v, g, mean_x, mean_y in self._turbulence_terms:
+            tau = t - ((x - x0) * ux_v + (y - y0) * uy_v)
+            if not tau >= 0.0:  # before the pattern began (or not a number)
+                tau = 0.0
+            elif tau > t + MAX_LEAD:
+                tau = t + MAX_LEAD
+            # DrydenGenerator.at, written out: this runs on every physics step
+            u = tau * g.inverse_period
+            i = int(u)
+            vx, vy, vz = g.values
+            if i + 1 >= len(vx):
+                g.extend(i + 2)
+            f = u - i
+            a, b, c = vx[i], vy[i], vz[i]
+            wx += a + f * (vx[i + 1] - a)
+            wy += b + f * (vy[i + 1] - b)
+            wz += c + f * (vz[i + 1] - c)
+            if mean_x or mean_y:
+                level = shear_level(z)
+                wx += level * mean_x
+                wy += level * mean_y
+        return wx, wy, wz
+
+    def sample(self, time: np.ndarray, position: np.ndarray | Sequence[float] | None = None) -> np.ndarray:
+        """The whole field at times (s, shape (n,)) and positions (world, m, shape (n, 3) or (3,); default
+        :attr:`origin`), world axes, m/s, shape (n, 3)."""
+        time = np.asarray(time, dtype=float)
+        where = np.broadcast_to(np.asarray(self.origin if position is None else position, dtype=float),
+                                (len(time), 3))  # fmt: skip
+        out = self.next(time)
+        if self.local:
+            out += np.array([self.at(t, *p) for t, p in zip(time.tolist(), where.tolist())]).reshape(-1, 3)
+        return out
+
+
+class LocalWinds:
+    """The local part of N vehicles' winds, vectorized over vehicles, equal to :meth:`WindField.at` per row.
+
+    Every vehicle may have its own entries (a campaign varies their values); vehicles with fewer
+    fronts or turbulence entries than others get still slots (speed 0). Per step it works in place
+    on arrays allocated here once.
+
+    Args:
+      fields: one per vehicle.
+    """
+
+    def __init__(self, fields: Sequence[WindField]):
+        n = self.n = len(fields)
+        self.fields = list(fields)
+        gusts = [[w for w in f.fronts if isinstance(w, GustWind)] for f in fields]
+        ramps = [[w for w in f.fronts if isinstance(w, RampWind)] for f in fields]
+        self._gust = _FrontSlots(gusts, n, _gust_row) if any(gusts) else None
+        self._ramp = _FrontSlots(ramps, n, _ramp_row) if any(ramps) else None
+        slots = max(len(f.turbulence) for f in fields)
+        self._turbulence = []
+        for j in range(slots):
+            terms = [f._turbulence_terms[j] if j < len(f._turbulence_terms) else (0.0, 0.0, None, 0.0, 0.0)
+                     for f in fields]  # fmt: skip
+            period = next(g.period for g in (t[2] for t in terms) if g is not None)
+            self._turbulence.append(_TurbulenceSlot(terms, np.array([f.origin for f in fields]), period))
+        self._local = np.empty((n, 3))  # summed as WindField.at sums, then added once
+        self._shear = np.empty(n)
+
+    def add(self, t: float, position: np.ndarray, out: np.ndarray) -> None:
+        """Add the local wind at time t (s) and the vehicles' positions (world, m, (N, 3)) into out (m/s, (N, 3))."""
+        x, y, z = position[:, 0], position[:, 1], position[:, 2]
+        local = self._local
+        local.fill(0.0)
+        for slots in (self._gust, self._ramp):
+            if slots is not None:
+                slots.add(t, x, y, local)
+        for slot in self._turbulence:
+            slot.add(t, x, y, z, local, self._shear)
+        out += local
+
+
+def _gust_row(w: GustWind | None) -> tuple[float, ...]:
+    # start, duration, speed/2, 2π/duration, 1/front speed, downwind x, y
+    if w is None:
+        return (0.0, 1.0, 0.0, 0.0, 0.0, 0.0, 0.0)
+    ux, uy = _direction_vector(w.direction)[:2].tolist()
+    assert w.front_speed is not None
+    return (w.start, w.duration, 0.5 * w.speed, 2.0 * math.pi / w.duration, 1.0 / w.front_speed, ux, uy)
+
+
+def _ramp_row(w: RampWind | None) -> tuple[float, ...]:
+    # start, ramp, speed, 1/ramp (0 for a step), 1/front speed, downwind x, y
+    if w is None:
+        return (0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
+    ux, uy = _direction_vector(w.direction)[:2].tolist()
+    assert w.front_speed is not None
+    return (w.start, w.ramp, w.speed, 1.0 / w.ramp if w.ramp > 0.0 else 0.0, 1.0 / w.front_speed, ux, uy)
+
+
+class _FrontSlots:
+    """Gusts (or ramps) with a front, as arrays of shape (N, J): J per vehicle, padded with still ones."""
+
+    def __init__(self, entries: list[list], n: int, row) -> None:
+        self.kind = row
+        width = max(len(e) for e in entries)
+        table = np.array([[row(e[j] if j < len(e) else None) for j in range(width)] for e in entries])  # (N, J, 7)
+        (self.start, self.length, self.speed, self.rate, self.inverse_speed,
+         self.ux, self.uy) = (np.ascontiguousarray(table[:, :, k]) for k in range(7))  # fmt: skip
+        self.step = self.rate == 0.0  # ramps of 0 s
+        self._a, self._b = np.empty((n, width)), np.empty((n, width))
+        self._inside = np.empty((n, width), dtype=bool)
+        self._other = np.empty((n, width), dtype=bool)
+        self._sum = np.empty(n)
+
+    def add(self, t: float, x: np.ndarray, y: np.ndarray, out: np.ndarray) -> None:
+        a, b = self._a, self._b
+        # τ − start, in the order of WindField.at: t − (x·ux + y·uy)/c − start
+        np.multiply(x[:, None], self.ux, out=a)
+        np.multiply(y[:, None], self.uy, out=b)
+        a += b
+        a *= self.inverse_speed
+        np.subtract(t, a, out=a)
+        a -= self.start
+        # fmax, fmin and the masks give 0 where a is not a number, as WindField.at does.
+        if self.kind is _gust_row:
+            np.greater(a, 0.0, out=self._inside)
+            np.less_equal(a, self.length, out=self._other)
+            self._inside &= self._other
+            np.multiply(a, self.rate, out=b)
+            np.cos(b, out=b)
+            np.subtract(1.0, b, out=b)
+            b *= self.speed
+            np.logical_not(self._inside, out=self._other)
+            np.copyto(b, 0.0, where=self._other)
+        else:  # speed·clip((τ − start)/ramp, 0, 1), or speed·(τ > start) for a step
+            np.multiply(a, self.rate, out=b)
+            np.fmax(b, 0.0, out=b)
+            np.fmin(b, 1.0, out=b)
+            np.greater(a, 0.0, out=self._inside)
+            np.copyto(b, self._inside, where=self.step)
+            b *= self.speed
+        np.multiply(b, self.ux, out=a)
+        np.sum(a, axis=1, out=self._sum)
+        out[:, 0] += self._sum
+        np.multiply(b, self.uy, out=a)
+        np.sum(a, axis=1, out=self._sum)
+        out[:, 1] += self._sum
+
+
+class _TurbulenceSlot:
+    """One Dryden entry per vehicle (or a still slot): frozen patterns read at each vehicle's delayed time."""
+
+    def __init__(self, terms: list[tuple], origin: np.ndarray, period: float) -> None:
+        n = len(terms)
+        self.ux_v = np.array([t[0] for t in terms])
+        self.uy_v = np.array([t[1] for t in terms])
+        self.generators = [t[2] for t in terms]
+        self.mean_x = np.array([t[3] for t in terms])
+        self.mean_y = np.array([t[4] for t in terms])
+        self.sheared = bool(self.mean_x.any() or self.mean_y.any())
+        self.x0, self.y0 = origin[:, 0].copy(), origin[:, 1].copy()
+        self.inverse_period = 1.0 / period
+        self._table = np.zeros((n * 2, 3))  # every vehicle's samples, (N·M, 3), row i·M + k
+        self._length = 0  # M, samples per vehicle in the table
+        self._rows = np.arange(n) * 0
+        self._u, self._s, self._f = np.empty(n), np.empty(n), np.empty(n)
+        self._f_column = self._f[:, None]  # a view, taken once
+        self._i = np.empty(n, dtype=np.int64)
+        self._index = np.empty(n, dtype=np.int64)
+        self._low, self._high = np.empty((n, 3)), np.empty((n, 3))
+
+    def _grow(self, count: int) -> None:
+        # Generate every vehicle's pattern to ``count`` samples and lay them out again (rarely: in blocks).
+        present = [g for g in self.generators if g is not None]
+        for g in present:
+            g.extend(count)
+        length = max(len(g) for g in present)
+        for g in present:  # all alike, so that no vehicle reads another's padding
+            g.extend(length)
+        table = np.zeros((len(self.generators), length, 3))
+        for i, g in enumerate(self.generators):
+            if g is not None:
+                table[i, : len(g)] = np.array(g.values).T[:length]
+        self._table = table.reshape(-1, 3)
+        self._length = length
+        self._rows = np.arange(len(self.generators)) * length
+
+    def add(self, t: float, x: np.ndarray, y: np.ndarray, z: np.ndarray, out: np.ndarray,
+            shear: np.ndarray) -> None:  # fmt: skip
+        u, s = self._u, self._s
+        # τ = t − ((x − x₀)·ux + (y − y₀)·uy)/V, in the order of WindField.at, then the sample index
+        np.subtract(x, self.x0, out=u)
+        u *= self.ux_v
+        np.subtract(y, self.y0, out=s)
+        s *= self.uy_v
+        u += s
+        np.subtract(t, u, out=u)
+        np.fmax(u, 0.0, out=u)  # as WindField.at: 0 before the pattern began or if not a number, at most t + MAX_LEAD
+        np.fmin(u, t + MAX_LEAD, out=u)
+        u *= self.inverse_period
+        np.floor(u, out=s)
+        np.copyto(self._i, s, casting="unsafe")
+        np.subtract(u, s, out=self._f)
+        if int(self._i.max()) + 1 >= self._length:
+            self._grow(int(self._i.max()) + 2)
+        np.add(self._rows, self._i, out=self._index)
+        np.take(self._table, self._index, axis=0, out=self._low)
+        self._index += 1
+        np.take(self._table, self._index, axis=0, out=self._high)
+        self._high -= self._low
+        self._high *= self._f_column
+        self._high += self._low
+        out += self._high
+        if self.sheared:  # the mean wind at each vehicle's height, as shear_level
+            np.fmax(z, ROUGHNESS, out=shear)
+            np.fmin(shear, SHEAR_TOP, out=shear)
+            shear *= _INVERSE_ROUGHNESS
+            np.log(shear, out=shear)
+            shear *= _INVERSE_LOG_20FT
+            np.multiply(shear, self.mean_x, out=s)
+            out[:, 0] += s
+            np.multiply(shear, self.mean_y, out=s)
+            out[:, 1] += s
