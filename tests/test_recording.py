@@ -435,6 +435,16 @@ def test_a_run_with_wind_draws_it_as_an_arrow_at_the_vehicle_and_as_time_series(
     np.testing.assert_allclose(heads, r.position - WIND_ARROW_GAP * r.wind / 3.0, atol=1e-5)
     labels = component(path, f"/{bp.WIND_ARROW}", "Arrows3D:labels")
     assert labels[0] == ["wind 3.0 m/s"] and len(labels) == n
+    assert component(path, f"/{bp.WIND_ARROW}", "Arrows3D:show_labels", static=True) == [[True]]
+    # a comparison: an arrow at each vehicle, one speed label
+    other = run_scenario(load_scenario("gust_front_climb", ["duration=1"]), "pd")
+    compare = tmp_path / "compare.rrd"
+    write_recording(compare, [gusty_short.record(), other.record()], compare=True)
+    shown = [component(compare, f"/{c}/{bp.WIND_ARROW}", "Arrows3D:show_labels", static=True) for c in
+             ("eso-dsmc-pos", "pd")]  # fmt: skip
+    assert shown == [[[True]], [[False]]]
+    np.testing.assert_allclose(np.array(component(compare, f"/pd/{bp.WIND_ARROW}", "Arrows3D:vectors"))[:, 0],
+                               other.result.wind * WIND_ARROW_SCALE, atol=1e-6)  # fmt: skip
     # no sensors: no measured series, no trail
     assert not any(e.endswith("/measured") for e in rows) and f"/{bp.MEASURED_PATH}" not in static_entities(path)
     assert "Wind" in bp.shown_tabs({bp.WIND}) and "State" not in bp.shown_tabs({bp.WIND})

@@ -206,6 +206,10 @@ def log_run_styles(rec: rr.RecordingStream, controller: str, index: int, compare
         if plot.measured and (entities is None or plot.measured_entity in entities):
             names = [f"{controller}: {n}" if compare else n for n in plot.measured]
             _series_style(rec, prefix + plot.measured_entity, names, [bp.measured_color(index, compare)] * len(names))
+    if entities is None or bp.WIND_ARROW in entities:
+        # In a comparison the arrows sit side by side: one speed label (the first run's) is enough.
+        style = rr.Arrows3D.from_fields(colors=[bp.WIND_COLOR], radii=[0.012], show_labels=not compare or index == 0)
+        rec.log(prefix + bp.WIND_ARROW, style, static=True)
     rec.log(prefix + bp.QUAD, rr.TransformAxes3D(axis_length=0.4), static=True)
     _log_vehicle_geometry(rec, prefix + bp.QUAD, bp.PALETTE[index % len(bp.PALETTE)])
 
@@ -263,7 +267,6 @@ def _log_wind_arrow(rec: rr.RecordingStream, path: str, result: SimResult) -> No
         columns=rr.Arrows3D.columns(origins=result.position - gap - vectors, vectors=vectors,
                                     labels=[f"wind {s:.1f} m/s" for s in speed.tolist()]),
     )  # fmt: skip
-    rec.log(path, rr.Arrows3D.from_fields(colors=[bp.WIND_COLOR], radii=[0.012], show_labels=True), static=True)
 
 
 def log_references(rec: rr.RecordingStream, result: SimResult) -> None:
