@@ -180,13 +180,12 @@ def simulate(
     # goes in on every physics step, only if an entry has one (uniform winds keep the plain step).
     winds = [WindField(r.wind, config.timestep, r.initial.position) for r in runs]
     at_vehicle = _WindAtVehicle(plant, winds) if any(w.local for w in winds) else None
-    sensed = [not r.sensors.perfect or r.estimator != "none" for r in runs]
-    if any(sensed) and not one:
-        raise ValueError("the vectorized engine has no sensing stage yet: fly vehicles with [sensors] or an "
-                         "estimator one at a time")  # fmt: skip
-    sensing = SensingStage(runs[0].sensors, runs[0].estimator, dt, runs[0].simulated.params.gravity) \
-        if sensed[0] else None  # fmt: skip
-    noise_rng = np.random.default_rng([runs[0].seed, 2000])
+    if len({sensing_key(r) for r in runs}) > 1:
+        raise ValueError("the vehicles of one batch must share whether they are sensed, the estimator, the sensors' "
+                         "latency and the mocap rate (quadsim.app.runs.fly_scenarios groups them so)")  # fmt: skip
+    sensing = SensingStage([r.sensors for r in runs], runs[0].estimator, dt, runs[0].simulated.params.gravity) \
+        if sensing_key(runs[0]) is not None else None  # fmt: skip
+    noise_rngs = [np.random.default_rng([r.seed, 2000]) for r in runs]  # each vehicle its own stream, as alone
     with plant:
         plant.reset([r.initial for r in runs])
         # Motors start spun up to hold the vehicle's weight, as at the start of a flight.
@@ -195,7 +194,7 @@ def simulate(
                                for r, l, h in zip(runs, lo, hi)]))  # fmt: skip
         law.reset()
         if sensing is not None:
-            sensing.reset(plant.read_state())
+            sensing.reset(plant.read_states())
         collecting = gc.isenabled()
         gc.disable()  # the loop makes no reference cycles; the collector would rescan the record
         try:
@@ -205,6 +204,7 @@ def simulate(
             changes = _mass_changes(runs, dt, n_ticks)
             starts = sorted(set(range(0, n_ticks, chunk_ticks)) | set(changes))
             mass = [r.simulated.params.mass for r in runs]
+            buffers = None
             for first, stop in zip(starts, [*starts[1:], n_ticks]):
                 for i, delta in changes.get(first, ()):
                     mass[i] += delta
@@ -215,9 +215,12 @@ def simulate(
                 trajectories = _sample_references(runs, times)
                 world = _sample_world(runs, winds, physics_times)
                 effectiveness = _sample_faults(runs, physics_times)
+                noise = None
+                if sensing is not None:
+                    blocks = [draw_block(g, r.sensors, len(ticks), dt) for g, r in zip(noise_rngs, runs)]
+                    noise = blocks[0] if one else np.stack(blocks, axis=1)  # (T, 15) or (T, N, 15)
                 stepped = plant if at_vehicle is None else at_vehicle.bind(physics_times, world)
                 if one:
-                    noise = draw_block(noise_rng, runs[0].sensors, len(ticks), dt) if sensing else None
                     chunk, warned, failure = _ticks_one(
                         stepped, law, allocator, rotors, times, trajectories[0], world, effectiveness, n_sub, sensing,
                         noise, per_rotor,
@@ -226,7 +229,8 @@ def simulate(
                     # A diverging vehicle's law may overflow; its record has ended, the others are unaffected.
                     with np.errstate(over="ignore", invalid="ignore", divide="ignore"):
                         chunk, warned, failure = _ticks_many(stepped, law, allocator, rotors, times, trajectories,
-                                                             world, effectiveness, n_sub, per_rotor)  # fmt: skip
+                                                             world, effectiveness, n_sub, sensing, noise, per_rotor,
+                                                             buffers)  # fmt: skip
                 if at_vehicle is not None:
                     at_vehicle.finish()
                 with np.errstate(over="ignore", invalid="ignore"):
@@ -252,6 +256,8 @@ def simulate(
                 metrics.add(first, valid, chunk.columns())
                 if keep_record or listener is not None:
                     chunks.append(chunk)
+                elif not one:
+                    buffers = chunk.buffers  # this chunk is scored and dropped: the next one writes over it
                 if listener is not None:
                     listener(_result(chunks[-1:], 0, first, min(first + chunk.length, end_tick[0]), names, dt,
                                      Status.COMPLETED, None, 0.0))  # fmt: skip
@@ -280,6 +286,13 @@ def simulate(
         result = _result(chunks, i, 0, int(end_tick[i]), names, dt, status, reason, end_time) if keep_record else None
         outcomes.append(VehicleOutcome(status, reason, end_time, metrics.metrics(i, completed), result))
     return outcomes
+
+
+def sensing_key(run: VehicleRun) -> tuple | None:
+    """What the vehicles of one batch must share about sensing (None: the controller sees the truth)."""
+    if run.sensors.perfect and run.estimator == "none":
+        return None
+    return (run.estimator, run.sensors.latency, run.sensors.mocap_rate)
 
 
 def _failure_reason(who: str, failure: BaseException) -> str:
@@ -384,8 +397,13 @@ def _ticks_one(plant, law, allocator, rotors, times, trajectory, world, effectiv
     return chunk, stop, failure
 
 
-def _ticks_many(plant, law, allocator, rotors, times, trajectories, world, effectiveness, n_sub, per_rotor):
+def _ticks_many(plant, law, allocator, rotors, times, trajectories, world, effectiveness, n_sub, sensing, noise,
+                per_rotor, buffers=None):  # fmt: skip
     """N vehicles: the per-tick path vectorized over vehicles.
+
+    With a sensing stage the controllers see its estimates (``noise`` of shape (T, N, 15)), and both
+    they and the truth are recorded. ``buffers`` are the (states, outputs, commands, thrusts,
+    measured) arrays of a chunk whose record is not kept, to be written over (None: new arrays).
 
     Returns:
       the chunk (up to the tick whose update raised, if one did), False, and the exception (or None).
@@ -396,18 +414,25 @@ def _ticks_many(plant, law, allocator, rotors, times, trajectories, world, effec
     references = _reference_rows(trajectories, shared)
     direct = not rotors.lagged and effectiveness is None and not per_rotor  # as in _ticks_one
     healthy = np.ones((n, 4))
+    still = not world.any()  # no disturbance and no wind in this chunk: the plant skips those terms
     # Rows are written field-major, (tick, field, vehicle), as the states and outputs come; one
-    # transpose per chunk is cheaper than one per tick.
-    states = np.empty((t_count, _STATE_WIDTH, n))
-    outputs: np.ndarray | None = None
-    commands = np.empty((t_count, n, 4))
-    thrusts = np.empty((t_count, n, 4))
+    # transpose per chunk is cheaper than one per tick. The plant writes each tick's state straight
+    # into its row.
+    if buffers is None or len(buffers[0]) < t_count:
+        states, outputs = np.empty((t_count, _STATE_WIDTH, n)), None
+        commands, thrusts = np.empty((t_count, n, 4)), np.empty((t_count, n, 4))
+        measured = np.empty((t_count, _STATE_WIDTH, n)) if sensing is not None else None
+    else:  # the last chunk's arrays, already in memory: no page to fault in
+        states, outputs, commands, thrusts, measured = (b[:t_count] if b is not None else None for b in buffers)
+    measure = sensing.measure_many if sensing is not None else None
+    read_states, update, step_many = plant.read_states, law.update, plant.step_many
     k = 0
     failure = None
     for j, t in enumerate(times.tolist()):
-        state = plant.read_states()
+        state = read_states(states[j])
+        seen = state if measure is None else measure(state, noise[j], measured[j])
         try:
-            out = law.update(t, state, references[j])
+            out = update(t, seen, references[j])
         except Exception as exc:  # as in _ticks_one; every vehicle of the batch shares the law
             failure = exc
             break
@@ -415,14 +440,14 @@ def _ticks_many(plant, law, allocator, rotors, times, trajectories, world, effec
             outputs = np.empty((t_count, len(out), n))
         row = outputs[j]
         row[:] = out
-        states[j] = state
         wrench = row[0:4].T  # (N, 4)
-        bad = ~(np.abs(wrench) <= MAX_COMMAND).all(axis=1)
-        if bad.any():  # keep a broken vehicle's NaN out of MuJoCo, which would spread it to every body
+        if not np.abs(row[0:4]).max() <= MAX_COMMAND:  # false for NaN too
+            # Keep a broken vehicle's NaN out of MuJoCo, which would spread it to every body.
+            bad = ~(np.abs(wrench) <= MAX_COMMAND).all(axis=1)
             wrench = np.where(bad[:, None], 0.0, wrench)
         if direct:
             for _ in range(n_sub):
-                plant.step_many(wrench, world[k])
+                step_many(wrench, None if still else world[k])
                 k += 1
             continue
         command = wrench if per_rotor else allocator.allocate_many(wrench[:, 0], wrench[:, 1:4])
@@ -432,12 +457,14 @@ def _ticks_many(plant, law, allocator, rotors, times, trajectories, world, effec
             produced = rotors.step_many(command, eff)
             if sub == 0:
                 thrusts[j] = produced
-            plant.step_many(rotors.wrench_many(produced), world[k])
+            step_many(rotors.wrench_many(produced), None if still else world[k])
             k += 1
     plant.warnings.clear()  # a diverging vehicle's warnings; the limits report it
+    arrays = (states, outputs, commands, thrusts, measured)
     if failure is not None:
         t_count = j
         states, commands, thrusts = states[:t_count], commands[:t_count], thrusts[:t_count]
+        measured = measured[:t_count] if measured is not None else None
         outputs = outputs[:t_count] if outputs is not None else np.empty((0, OUTPUT_WIDTH, n))
     assert outputs is not None
     if per_rotor:  # as in _ticks_one: the record's thrust and moments are the rotor commands' wrench
@@ -448,7 +475,11 @@ def _ticks_many(plant, law, allocator, rotors, times, trajectories, world, effec
         commands = (allocator.matrix @ outputs[:, 0:4, :]).transpose(0, 2, 1)
         thrusts = commands
         achieved = outputs_tnf[:, :, 0:4]
-    return _Chunk(t_count, states.transpose(0, 2, 1), outputs_tnf, commands, thrusts, achieved), False, failure
+    chunk = _Chunk(t_count, states.transpose(0, 2, 1), outputs_tnf, commands, thrusts, achieved)
+    if measured is not None:
+        chunk.measured = measured.transpose(0, 2, 1)
+    chunk.buffers = arrays
+    return chunk, False, failure
 
 
 class _WindAtVehicle:
@@ -457,7 +488,7 @@ class _WindAtVehicle:
     Each physics step first adds the local wind at the vehicle's current position to the world row,
     so the loops stay as they are; the plant's other methods are its own. One vehicle: plain floats,
     and the added winds go into the chunk's world array (the record) once at :meth:`finish`. N
-    vehicles: in place, into the world row, which is a view of that array.
+    vehicles: in place, into the chunk's world row of the step, which the record reads.
     """
 
     def __init__(self, plant: Any, winds: Sequence[WindField]) -> None:
@@ -469,6 +500,7 @@ class _WindAtVehicle:
         self._many = LocalWinds(winds) if plant.n > 1 else None
         self._times: list[float] = []
         self._world = np.zeros((0, 1, 9))
+        self._k = 0
         self._added: list[tuple[float, float, float]] = []
         self.step: Callable[[float, float, float, float, Sequence[float]], None] = plant.step  # until bind
 
@@ -490,13 +522,18 @@ class _WindAtVehicle:
         self.step = step
         return self
 
-    def step_many(self, wrench: np.ndarray, world: np.ndarray) -> None:
-        """The plant's step_many with the local wind added to ``world``'s air velocity in place."""
+    def step_many(self, wrench: np.ndarray, world: np.ndarray | None) -> None:
+        """The plant's step_many with the local wind added in place to the chunk's world row of this step.
+
+        The loop passes None for a chunk whose sampled world is still; the air at the vehicles need
+        not be, so the row is always the chunk's own.
+        """
         k = self._k
         self._k = k + 1
+        row = self._world[k]
         assert self._many is not None
-        self._many.add(self._times[k], self._positions(), world[:, 6:9])
-        self._plant_step_many(wrench, world)
+        self._many.add(self._times[k], self._positions(), row[:, 6:9])
+        self._plant_step_many(wrench, row)
 
     def finish(self) -> None:
         """End a chunk: one vehicle's added winds go into the world array that the record reads."""
@@ -600,6 +637,7 @@ class _Chunk:
         self.states, self.outputs, self.rotor_command, self.rotor_thrust = states, outputs, commands, thrusts
         self._achieved = achieved  # the wrench the plant was given, when it is not the rotors' mixing
         self.measured = states  # what the controller saw (the true states without sensing)
+        self.buffers: tuple | None = None  # the arrays the vectorized loop wrote, to be reused
 
     def finish(self, trajectories, world, rotors, lo, hi) -> None:
         """Derive errors, tilt, wrenches and saturation (arrays of shape (T, N, ...))."""
