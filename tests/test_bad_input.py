@@ -233,8 +233,10 @@ def test_a_controller_list_that_breaks_a_relative_bound_fails_check_as_it_fails_
 
 
 def _costly_file(folder: Path, tan: bool = False) -> Path:
-    """The issue's kind of file: 3600 s at 1e-4 s (36 M steps), 16 distinct long expressions, about 2.7 KB."""
-    lines = ['name = "costly"', "duration = 3600.0", "timestep = 0.0001", 'controllers = ["pd"]', "[reference]"]
+    """The issue's kind of file: 3600 s at 1e-4 s (36 M physics steps, the disturbances' grid), 16 distinct long
+    expressions, about 2.7 KB; controlled at 1 kHz (3.6 M ticks, the most a run may have)."""
+    lines = ['name = "costly"', "duration = 3600.0", "timestep = 0.0001", "control_period = 0.001",
+             'controllers = ["pd"]', "[reference]"]  # fmt: skip
     k = 0
 
     def expr() -> str:

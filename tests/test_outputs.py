@@ -358,7 +358,7 @@ def test_an_interrupt_is_one_line_and_leaves_no_child_and_no_folder(tmp_path, fi
                                stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
                                start_new_session=True)  # fmt: skip
     parent = psutil.Process(process.pid)
-    deadline = time.monotonic() + 30
+    deadline = time.monotonic() + 120  # a loaded 2-core machine may take long to import and validate
     while not parent.children() and time.monotonic() < deadline:  # the recording writer has started
         time.sleep(0.05)
     assert parent.children(), "no recording writer started"
