@@ -120,6 +120,8 @@ class Allocator:
         if not (thrust_column > 0).all():
             raise ValueError("every rotor must contribute positive thrust to the collective")
         self._aT = thrust_column
+        self._low_list = (self._lo[0] / thrust_column).tolist()  # vehicle 0's L and H, for the scalar form
+        self._high_list = (self._hi[0] / thrust_column).tolist()
 
     # -- one vehicle ----------------------------------------------------------------------
     def allocate(self, thrust: float, mx: float, my: float, mz: float) -> list[float]:
@@ -135,7 +137,7 @@ class Allocator:
         lo, hi = self._lo_list, self._hi_list
         if lo[0] <= f[0] <= hi[0] and lo[1] <= f[1] <= hi[1] and lo[2] <= f[2] <= hi[2] and lo[3] <= f[3] <= hi[3]:
             return f  # the rotors can make the whole wrench
-        return _prioritize(thrust, rp, yaw, (t0, t1, t2, t3), lo, hi)
+        return _prioritize(thrust, rp, yaw, (t0, t1, t2, t3), lo, hi, self._low_list, self._high_list)
 
     # -- N vehicles -----------------------------------------------------------------------
     def allocate_many(self, thrust: np.ndarray, moment: np.ndarray) -> np.ndarray:
@@ -157,26 +159,30 @@ class Allocator:
         return np.where(reachable[:, None], f, _prioritize_many(thrust, rp, yaw, self._aT, self._lo, self._hi))
 
 
-def _prioritize(thrust, rp, yaw, a_t, lo, hi) -> list[float]:
+_PAIRS = tuple((i, j) for i in range(4) for j in range(4) if i != j)
+
+
+def _prioritize(thrust, rp, yaw, a_t, lo, hi, low, high) -> list[float]:
     # Roll and pitch first: the largest s ≤ 1 for which some thrust fits s·rp into the range.
-    # In thrust-equivalent units g_i = rp_i/a_i, L_i = lo_i/a_i, H_i = hi_i/a_i the condition is
-    # max_i(L_i − s·g_i) ≤ min_j(H_j − s·g_j); each pair with g_j > g_i bounds s by (H_j − L_i)/(g_j − g_i).
-    g = [rp[i] / a_t[i] for i in range(4)]
-    low = [lo[i] / a_t[i] for i in range(4)]
-    high = [hi[i] / a_t[i] for i in range(4)]
+    # In thrust-equivalent units g_i = rp_i/a_i, L_i = lo_i/a_i, H_i = hi_i/a_i (``low``, ``high``)
+    # the condition is max_i(L_i − s·g_i) ≤ min_j(H_j − s·g_j); each pair with g_j > g_i bounds s
+    # by (H_j − L_i)/(g_j − g_i).
+    g = [rp[0] / a_t[0], rp[1] / a_t[1], rp[2] / a_t[2], rp[3] / a_t[3]]
     s = 1.0
-    for i in range(4):
-        for j in range(4):
-            if g[j] > g[i]:
-                bound = (high[j] - low[i]) / (g[j] - g[i])
-                if bound < s:
-                    s = bound
-    s = max(s, 0.0)
+    for i, j in _PAIRS:
+        gi, gj = g[i], g[j]
+        if gj > gi:
+            bound = (high[j] - low[i]) / (gj - gi)
+            if bound < s:
+                s = bound
+    if s < 0.0:
+        s = 0.0
     # Then thrust: the collective nearest the command that keeps every rotor in range.
-    t_lo = max(low[i] - s * g[i] for i in range(4))
-    t_hi = min(high[i] - s * g[i] for i in range(4))
+    g0, g1, g2, g3 = s * g[0], s * g[1], s * g[2], s * g[3]
+    t_lo = max(low[0] - g0, low[1] - g1, low[2] - g2, low[3] - g3)
+    t_hi = min(high[0] - g0, high[1] - g1, high[2] - g2, high[3] - g3)
     t = min(max(thrust, t_lo), t_hi) if t_lo <= t_hi else 0.5 * (t_lo + t_hi)
-    base = [a_t[i] * t + s * rp[i] for i in range(4)]
+    base = [a_t[0] * t + s * rp[0], a_t[1] * t + s * rp[1], a_t[2] * t + s * rp[2], a_t[3] * t + s * rp[3]]
     # Yaw last: as much of it as the remaining headroom allows.
     k = 1.0
     for i in range(4):
@@ -185,8 +191,10 @@ def _prioritize(thrust, rp, yaw, a_t, lo, hi) -> list[float]:
             k = min(k, (hi[i] - base[i]) / y)
         elif y < 0.0:
             k = min(k, (lo[i] - base[i]) / y)
-    k = max(k, 0.0)
-    return [min(max(base[i] + k * yaw[i], lo[i]), hi[i]) for i in range(4)]
+    if k < 0.0:
+        k = 0.0
+    out = [base[0] + k * yaw[0], base[1] + k * yaw[1], base[2] + k * yaw[2], base[3] + k * yaw[3]]
+    return [min(max(out[i], lo[i]), hi[i]) for i in range(4)]
 
 
 def _prioritize_many(thrust, rp, yaw, a_t, lo, hi) -> np.ndarray:
