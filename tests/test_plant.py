@@ -123,7 +123,7 @@ def test_disturbance_is_cleared_when_it_ends():
         plant.step(*rotors(0.0), (1.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 0.0, 0.0))
         plant.step(*rotors(0.0), NONE)
         # No thrust and no drag: once the disturbance ends, nothing is applied.
-        np.testing.assert_array_equal(plant.data.xfrc_applied[1], np.zeros(6))
+        np.testing.assert_array_equal(plant.data.qfrc_applied[0:6], np.zeros(6))
 
 
 def test_overrides_change_the_plant_not_the_nominal_model():

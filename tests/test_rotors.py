@@ -94,7 +94,7 @@ def test_scalar_and_vectorized_rotor_stages_agree(rng):
 
 def test_the_rotor_stage_reproduces_mujocos_own_rotor_actuators(rng):
     """The MJCF's rotor actuators (site gear with the reaction term, ctrlrange, filterexact), stepped by
-    MuJoCo in the vehicle's own model, fly exactly like quadsim's rotor stage writing xfrc_applied."""
+    MuJoCo in the vehicle's own model, fly exactly like quadsim's rotor stage writing qfrc_applied."""
     model = mujoco.MjModel.from_xml_path(str(assets.scene_path("quadcopter")))
     model.opt.disableflags |= mujoco.mjtDisableBit.mjDSBL_CONTACT
     data = mujoco.MjData(model)
