@@ -107,6 +107,36 @@ def bench_single_run() -> dict:
     return out
 
 
+def bench_world_cost() -> dict:
+    """µs per step that wind, sensors and the estimator add to one run, in-process, stage by stage.
+
+    The X500's figure-eight on ideal rotors (so that the noise cannot push the allocation into its
+    saturated path and blur what the stages cost), eso-dsmc, 12 s, beside a bare ``mj_step``.
+    """
+    from quadsim.app.runs import build_controller, engine_inputs
+    from quadsim.sim.engine import simulate
+
+    def per_step(extra: list[str]) -> float:
+        scenario = load_scenario("x500_figure_eight", ["plant.rotors=ideal", *extra, "duration=12"])
+        config, run = engine_inputs(scenario)
+        gains = scenario.controller("eso-dsmc").gains
+
+        def fly() -> None:
+            law = build_controller("eso-dsmc", gains, run.nominal.params, config.control_period)
+            simulate(config, [run], law, keep_record=True)
+
+        return best_of(fly, repeats=5) / 12000 * 1e6
+
+    base = per_step([])
+    cases = {"dryden wind": SENSED[:1], "sensors + kalman": SENSED[1:], "sensors + pass-through": SENSED[2:],
+             "all": SENSED}  # fmt: skip
+    out: dict = {"us_per_step_bare_mj_step": round(bare_mj_step_us(), 3), "us_per_step_base": round(base, 2)}
+    for label, extra in cases.items():
+        out[f"{label}_extra_us"] = round(per_step(extra) - base, 2)
+    out["target_extra_us"] = 3.0
+    return out
+
+
 def bench_recording() -> dict:
     """What recording adds: in-process cost per run, and `quadsim run` wall time with and without it."""
     import subprocess
@@ -316,6 +346,7 @@ BENCHMARKS: dict[str, Callable[[], dict]] = {
     "campaign": bench_campaign,
     "rotorpy": bench_rotorpy,
     "memory": bench_memory,
+    "world_cost": bench_world_cost,
 }
 
 
