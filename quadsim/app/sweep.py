@@ -397,44 +397,13 @@ _progress_queue = None  # in a local worker: where it reports the vehicle-steps 
 
 def _start_worker(queue, parent: int) -> None:
     """Initializer of a local worker process: the progress queue (inherited at its start), and death
-    with the parent.
-
-    A worker must not outlive the campaign's process: on Linux the kernel sends it SIGKILL when the
-    parent dies (``PR_SET_PDEATHSIG``), and everywhere a thread of it checks once a second that its
-    parent is still the one that started it (an orphan is adopted by another). Ctrl-C goes to the
-    whole terminal's process group; the parent alone decides what it means, so the workers ignore it.
-    """
-    import signal
-    import threading
+    with the parent (:func:`quadsim.lifecycle.become_child`: a worker must not outlive the campaign's
+    process, and Ctrl-C, which reaches the terminal's whole group, is the parent's to handle)."""
+    from quadsim.lifecycle import become_child
 
     global _progress_queue
     _progress_queue = queue
-    signal.signal(signal.SIGINT, signal.SIG_IGN)
-    _die_with_parent()
-    if os.getppid() != parent:  # the parent died before the line above took effect
-        os._exit(1)
-
-    def watch() -> None:
-        import time
-
-        while os.getppid() == parent:
-            time.sleep(1.0)
-        os._exit(1)
-
-    threading.Thread(target=watch, name="quadsim-parent-watch", daemon=True).start()
-
-
-def _die_with_parent() -> None:
-    if not sys.platform.startswith("linux"):
-        return
-    import ctypes
-    import signal
-
-    try:
-        libc = ctypes.CDLL(None, use_errno=True)
-        libc.prctl(1, int(signal.SIGKILL), 0, 0, 0)  # PR_SET_PDEATHSIG = 1
-    except (OSError, AttributeError):  # no prctl here: the watching thread is enough
-        pass
+    become_child(parent)
 
 
 def _chunk_reporter(key: int) -> Callable[[int], None] | None:
