@@ -66,8 +66,10 @@ def test_grid_is_the_product_and_draws_a_heatmap(tmp_path):
 
 def test_a_killed_campaign_resumes_with_every_sample_once(tmp_path):
     out = tmp_path / "k"
-    command = [sys.executable, "-m", "quadsim", "sweep", "hover", "-c", "pd", "--samples", "8", "--vary",
-               "plant.mass=uniform(1.9, 2.1)", "--out", str(out), "--set", "duration=2",
+    # Enough samples that the campaign cannot finish between two looks at its file (each takes tens of ms).
+    samples = 60
+    command = [sys.executable, "-m", "quadsim", "sweep", "hover", "-c", "pd", "--samples", str(samples), "--vary",
+               "plant.mass=uniform(1.9, 2.1)", "--out", str(out), "--set", "duration=4",
                "--chunk-size", "1"]  # fmt: skip
     process = subprocess.Popen(command, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
                                start_new_session=True)  # fmt: skip
@@ -79,11 +81,11 @@ def test_a_killed_campaign_resumes_with_every_sample_once(tmp_path):
     os.killpg(process.pid, signal.SIGKILL)
     process.wait()
     before = read_rows(out / "results.csv")
-    assert 0 < len(before) < 8, "the campaign should have been killed half-way"
+    assert 0 < len(before) < samples, "the campaign should have been killed half-way"
     assert subprocess.run(command, capture_output=True).returncode == 0
     after = read_rows(out / "results.csv")
     ids = [int(r["sample"]) for r in after]
-    assert sorted(ids) == list(range(8)), "every sample exactly once"
+    assert sorted(ids) == list(range(samples)), "every sample exactly once"
     kept = {r["sample"]: r for r in after}
     for row in before:
         assert kept[row["sample"]] == row, "rows computed before the kill are kept, not recomputed"
