@@ -139,6 +139,25 @@ def quat_to_euler_array(quat: np.ndarray) -> np.ndarray:
     return np.stack([roll, pitch, yaw], -1)
 
 
+def euler_to_quat_array(roll: np.ndarray, pitch: np.ndarray, yaw: np.ndarray) -> tuple[np.ndarray, ...]:
+    """Vectorized :func:`euler_to_quat`, in its order of operations: (w, x, y, z), each of the angles' shape."""
+    cr, sr = np.cos(0.5 * roll), np.sin(0.5 * roll)
+    cp, sp = np.cos(0.5 * pitch), np.sin(0.5 * pitch)
+    cy, sy = np.cos(0.5 * yaw), np.sin(0.5 * yaw)
+    return (cr * cp * cy + sr * sp * sy, sr * cp * cy - cr * sp * sy, cr * sp * cy + sr * cp * sy,
+            cr * cp * sy - sr * sp * cy)  # fmt: skip
+
+
+def body_rates_to_euler_rates_array(roll: np.ndarray, pitch: np.ndarray, omega_x: np.ndarray, omega_y: np.ndarray,
+                                    omega_z: np.ndarray) -> tuple[np.ndarray, ...]:  # fmt: skip
+    """Vectorized :func:`body_rates_to_euler_rates`, in its order of operations: (roll, pitch, yaw) rates, rad/s."""
+    sr, cr = np.sin(roll), np.cos(roll)
+    cp = np.cos(pitch)
+    tp = np.sin(pitch) / cp
+    across = sr * omega_y + cr * omega_z
+    return omega_x + across * tp, cr * omega_y - sr * omega_z, across / cp
+
+
 def tilt_angle_array(quat: np.ndarray) -> np.ndarray:
     """Angle between body z and world z, rad, shape (n,), for quaternions of shape (n, 4)."""
     x, y = np.asarray(quat, dtype=float).T[1:3]

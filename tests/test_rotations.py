@@ -92,3 +92,13 @@ def test_vectorized_forms_agree_with_scalar(rng):
     expected = np.arccos(np.cos(angles[:, 0]) * np.cos(angles[:, 1]))
     np.testing.assert_allclose(tilt, expected, atol=1e-7)
     np.testing.assert_array_equal(rot.wxyz_to_xyzw(np.array([1.0, 2.0, 3.0, 4.0])), [2.0, 3.0, 4.0, 1.0])
+
+
+def test_array_forms_of_euler_to_quat_and_euler_rates_agree_with_scalar(rng):
+    angles = _random_angles(rng, 50)
+    rates = rng.uniform(-3, 3, (50, 3))
+    np.testing.assert_allclose(np.array(rot.euler_to_quat_array(*angles.T)).T,
+                               [rot.euler_to_quat(*a) for a in angles], rtol=0, atol=1e-15)  # fmt: skip
+    got = np.array(rot.body_rates_to_euler_rates_array(angles[:, 0], angles[:, 1], *rates.T)).T
+    want = [rot.body_rates_to_euler_rates(a[0], a[1], *w) for a, w in zip(angles, rates)]
+    np.testing.assert_allclose(got, want, rtol=1e-14, atol=1e-14)

@@ -25,7 +25,12 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from quadsim.rotations import body_rates_to_euler_rates, euler_to_quat
+from quadsim.rotations import (
+    body_rates_to_euler_rates,
+    body_rates_to_euler_rates_array,
+    euler_to_quat,
+    euler_to_quat_array,
+)
 from quadsim.sensing.sensors import SensorConfig, fix_period
 from quadsim.types import VehicleState
 
@@ -240,7 +245,7 @@ class SensingStage:
                 position[:] = entry[0:3]
         else:
             r, p, w = attitude
-            dr, dp, dw = _euler_rates(r, p, gx, gy, gz)
+            dr, dp, dw = body_rates_to_euler_rates_array(r, p, gx, gy, gz)
             r, p, w = r + dr * dt, p + dp * dt, w + dw * dt
             if new_fix:
                 k = self.attitude_gain
@@ -268,25 +273,7 @@ class SensingStage:
             across = sr * gy + cr * gz  # the estimate's Euler rates, as in :meth:`_estimate`
             out[16], out[17], out[18] = gx + across * (sp / cp), cr * gy - sr * gz, across / cp
         if not self.kalman:
-            out[16:19] = _euler_rates(attitude[0], attitude[1], gx, gy, gz)
+            out[16:19] = body_rates_to_euler_rates_array(attitude[0], attitude[1], gx, gy, gz)
         out[0:3], out[3:6], out[10:13], out[13:16] = position, velocity, entry[6:9], attitude
-        out[6:10] = _quaternions(*attitude)
+        out[6:10] = euler_to_quat_array(*attitude)
         return _new_tuple(VehicleState, out)
-
-
-def _euler_rates(roll: np.ndarray, pitch: np.ndarray, wx: np.ndarray, wy: np.ndarray, wz: np.ndarray) -> tuple:
-    # :func:`quadsim.rotations.body_rates_to_euler_rates` over N vehicles, in its order of operations.
-    sr, cr = np.sin(roll), np.cos(roll)
-    cp = np.cos(pitch)
-    tp = np.sin(pitch) / cp
-    across = sr * wy + cr * wz
-    return wx + across * tp, cr * wy - sr * wz, across / cp
-
-
-def _quaternions(roll: np.ndarray, pitch: np.ndarray, yaw: np.ndarray) -> tuple:
-    # :func:`quadsim.rotations.euler_to_quat` over N vehicles, in its order of operations.
-    cr, sr = np.cos(0.5 * roll), np.sin(0.5 * roll)
-    cp, sp = np.cos(0.5 * pitch), np.sin(0.5 * pitch)
-    cy, sy = np.cos(0.5 * yaw), np.sin(0.5 * yaw)
-    return (cr * cp * cy + sr * sp * sy, sr * cp * cy - cr * sp * sy, cr * sp * cy + sr * cp * sy,
-            cr * cp * sy - sr * sp * cy)  # fmt: skip

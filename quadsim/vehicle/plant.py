@@ -25,7 +25,13 @@ from typing import Protocol
 import mujoco
 import numpy as np
 
-from quadsim.rotations import body_rates_to_euler_rates, euler_rates_to_body_rates, euler_to_quat, quat_to_euler
+from quadsim.rotations import (
+    body_rates_to_euler_rates,
+    euler_rates_to_body_rates,
+    euler_to_quat,
+    euler_to_quat_array,
+    quat_to_euler,
+)
 from quadsim.types import InitialCondition, VehicleParams, VehicleState
 from quadsim.vehicle.model import build_model
 
@@ -344,11 +350,7 @@ class IdealPlant:
           out: where to write it, shape (19, N) (as :meth:`MujocoPlant.read_states`), or None.
         """
         x, y, z, vx, vy, vz, roll, pitch, yaw, droll, dpitch, dyaw = self._x.T.copy()
-        cr, sr = np.cos(roll / 2), np.sin(roll / 2)
-        cp, sp = np.cos(pitch / 2), np.sin(pitch / 2)
-        cy, sy = np.cos(yaw / 2), np.sin(yaw / 2)
-        qw, qx = cr * cp * cy + sr * sp * sy, sr * cp * cy - cr * sp * sy
-        qy, qz = cr * sp * cy + sr * cp * sy, cr * cp * sy - sr * sp * cy
+        qw, qx, qy, qz = euler_to_quat_array(roll, pitch, yaw)
         s_r, c_r, s_p, c_p = np.sin(roll), np.cos(roll), np.sin(pitch), np.cos(pitch)
         wx = droll - s_p * dyaw
         wy = c_r * dpitch + s_r * c_p * dyaw
