@@ -325,6 +325,8 @@ class IdealPlant:
         self._thrust = np.zeros(self.n)
         self._moment = np.zeros((self.n, 3))
         self._frozen = np.zeros(self.n, dtype=bool)
+        self._still = np.zeros((self.n, 9))  # the world of a still chunk, read-only
+        self._still.flags.writeable = False
 
     def __enter__(self) -> IdealPlant:
         return self
@@ -393,7 +395,7 @@ class IdealPlant:
         self._thrust = wrench[:, 0]
         self._moment = wrench[:, 1:4]
         if world is None:
-            world = np.zeros((self.n, 9))
+            world = self._still
         angular, force, air = world[:, 0:3], world[:, 3:6], world[:, 6:9]
         h, x = self.timestep, self._x
         k1 = self._derivative(x, angular, force, air)
