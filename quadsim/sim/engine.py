@@ -36,13 +36,13 @@ from quadsim.sensing.estimators import SensingStage
 from quadsim.sensing.sensors import SensorConfig, draw_block
 from quadsim.sim.clock import substeps
 from quadsim.sim.limits import MAX_COMMAND, NON_FINITE_COMMAND, Limits, first_breach
-from quadsim.sim.metrics import Metrics, MetricsAccumulator, MetricsConfig, TickColumns
+from quadsim.sim.metrics import Metrics, MetricsAccumulator, MetricsConfig, TickColumns, squared_norm
 from quadsim.sim.results import SimResult, Status
 from quadsim.types import InitialCondition, ReferenceSample, VehicleState
 from quadsim.vehicle.model import Vehicle
 from quadsim.vehicle.plant import IdealPlant, MujocoPlant
 from quadsim.vehicle.rotors import Allocator, RotorStage, hover_thrusts
-from quadsim.world.disturbances import Disturbance, sample_disturbances_many
+from quadsim.world.disturbances import Disturbance, DisturbanceBatch
 from quadsim.world.faults import Payload, RotorFault, sample_effectiveness
 from quadsim.world.references import Reference, ReferenceTrajectory
 from quadsim.world.wind import LocalWinds, Wind, WindField
@@ -168,7 +168,7 @@ def simulate(
     rotors = RotorStage([r.simulated.rotor_settings(config.rotor_mode) for r in runs], config.timestep)
     lo = np.array([r.simulated.rotors.thrust_min for r in runs])  # (N, 4)
     hi = np.array([r.simulated.rotors.thrust_max for r in runs])
-    metrics = MetricsAccumulator(n, config.metrics, dt)
+    metrics = MetricsAccumulator(n, config.metrics, dt, n_ticks)
     end_tick = np.full(n, n_ticks)
     reasons: list[str | None] = [None] * n
     failed = np.zeros(n, dtype=bool)  # the controller broke (rather than the flight diverging)
@@ -181,6 +181,7 @@ def simulate(
     # goes in on every physics step, only if an entry has one (uniform winds keep the plain step).
     winds = [WindField(r.wind, config.timestep, r.initial.position) for r in runs]
     at_vehicle = _WindAtVehicle(plant, winds) if any(w.local for w in winds) else None
+    disturbances = DisturbanceBatch([r.disturbances for r in runs])
     if len({sensing_key(r) for r in runs}) > 1:
         raise ValueError("the vehicles of one batch must share whether they are sensed, the estimator, the sensors' "
                          "latency and the mocap rate (quadsim.app.runs.fly_scenarios groups them so)")  # fmt: skip
@@ -214,7 +215,7 @@ def simulate(
                 times = ticks * dt
                 physics_times = ((ticks[:, None] * n_sub + np.arange(n_sub)) * config.timestep).ravel()
                 trajectories = _sample_references(runs, times)
-                world = _sample_world(runs, winds, physics_times)
+                world = _sample_world(disturbances, winds, physics_times)
                 effectiveness = _sample_faults(runs, physics_times)
                 noise = None
                 if sensing is not None:
@@ -632,11 +633,11 @@ def _reference_rows(trajectories: list[ReferenceTrajectory], shared: bool) -> li
     return [ReferenceSample(*row) for row in stacked]
 
 
-def _sample_world(runs: Sequence[VehicleRun], winds: Sequence[WindField], times: np.ndarray) -> np.ndarray:
+def _sample_world(disturbances: DisturbanceBatch, winds: Sequence[WindField], times: np.ndarray) -> np.ndarray:
     """Every vehicle's disturbance and wind on the physics grid, shape (T, N, 9): angular acceleration
     (rad/s², body channels), force (N, world), air velocity (m/s, world)."""
-    world = np.zeros((len(times), len(runs), 9))
-    world[:, :, 0:3], world[:, :, 3:6] = sample_disturbances_many([r.disturbances for r in runs], times)
+    world = np.zeros((len(times), len(winds), 9))
+    disturbances.sample_into(times, world[:, :, 0:3], world[:, :, 3:6])
     for i, wind in enumerate(winds):
         if wind:
             world[:, i, 6:9] = wind.next(times)
@@ -682,10 +683,15 @@ class _Chunk:
         """Derive errors, tilt, wrenches and saturation (arrays of shape (T, N, ...))."""
         t = self.length
         s = self.states
-        self.reference_position = np.stack([tr.position[:t] for tr in trajectories], axis=1)
-        self.reference_yaw = np.stack([tr.yaw[:t] for tr in trajectories], axis=1)
+        n = s.shape[1]
+        if all(tr is trajectories[0] for tr in trajectories):  # one reference: a view, not N copies
+            self.reference_position = np.broadcast_to(trajectories[0].position[:t, None], (t, n, 3))
+            self.reference_yaw = np.broadcast_to(trajectories[0].yaw[:t, None], (t, n))
+        else:
+            self.reference_position = np.stack([tr.position[:t] for tr in trajectories], axis=1)
+            self.reference_yaw = np.stack([tr.yaw[:t] for tr in trajectories], axis=1)
         self.error = s[:, :, 0:3] - self.reference_position
-        self.position_error = np.sqrt((self.error**2).sum(axis=2))
+        self.position_error = np.sqrt(squared_norm(self.error))
         self.yaw_error = s[:, :, 15] - self.reference_yaw
         self.cos_tilt = 1.0 - 2.0 * (s[:, :, 7] ** 2 + s[:, :, 8] ** 2)
         self.state_finite = np.isfinite(s).all(axis=2)
@@ -697,15 +703,18 @@ class _Chunk:
         self.achieved = self._achieved if self._achieved is not None else rotors.wrench_many(self.rotor_thrust)
         # At a limit within a relative 1e-9 (allocation clamps exactly; ideal rotors may exceed it).
         tol = 1e-9 * np.maximum(np.abs(hi), 1.0)
-        self.saturated = ((self.rotor_command <= lo + tol) | (self.rotor_command >= hi - tol)).any(axis=2)
+        at_limit = (self.rotor_command <= lo + tol) | (self.rotor_command >= hi - tol)
+        # (Four columns or-ed: NumPy's any over a short last axis is twenty times slower.)
+        self.saturated = at_limit[:, :, 0] | at_limit[:, :, 1] | at_limit[:, :, 2] | at_limit[:, :, 3]
 
     def columns(self) -> TickColumns:
         """What the metrics read of this chunk."""
         m, s = self.measured, self.states
         estimate = None if m is s else np.concatenate([m[:, :, 0:6] - s[:, :, 0:6], m[:, :, 13:16] - s[:, :, 13:16],
                                                        m[:, :, 10:13] - s[:, :, 10:13]], axis=2)  # fmt: skip
-        return TickColumns(self.error, self.yaw_error, self.cos_tilt, self.command, self.achieved, self.rotor_thrust,
-                           self.saturated, self.d_hat, self.d_true, estimate)  # fmt: skip
+        return TickColumns(self.error, self.position_error, self.yaw_error, self.cos_tilt, self.command,
+                           self.achieved, self.rotor_thrust, self.saturated, self.d_hat, self.d_true,
+                           estimate)  # fmt: skip
 
 
 def _result(chunks: list[_Chunk], i: int, first: int, stop: int, names: tuple[str, str], dt: float,

@@ -118,7 +118,7 @@ def power_share_above(signal: np.ndarray, dt: float, cutoff: float) -> float | N
     x = np.asarray(signal, dtype=float)
     if x.ndim == 1:
         x = x[:, None]
-    return power_shares_above(x[:, None, :], dt, cutoff)[0]
+    return power_shares_above(x.T[None], dt, cutoff)[0]
 
 
 @dataclass(frozen=True)
@@ -140,6 +140,7 @@ class TickColumns:
 
     Attributes:
       error: position error p − p_d, world, m, shape (T, N, 3).
+      error_norm: its norm ‖p − p_d‖, m, shape (T, N).
       yaw_error: yaw minus desired yaw, rad, shape (T, N).
       cos_tilt: cosine of the tilt, shape (T, N).
       command: commanded thrust (N) and body moments (N·m), shape (T, N, 4).
@@ -153,6 +154,7 @@ class TickColumns:
     """
 
     error: np.ndarray
+    error_norm: np.ndarray
     yaw_error: np.ndarray
     cos_tilt: np.ndarray
     command: np.ndarray
@@ -174,9 +176,10 @@ class MetricsAccumulator:
       n: number of vehicles.
       config: the window and band.
       control_period: s.
+      n_ticks: the run's length in ticks, if known (the moments' store is then made once, to size).
     """
 
-    def __init__(self, n: int, config: MetricsConfig, control_period: float):
+    def __init__(self, n: int, config: MetricsConfig, control_period: float, n_ticks: int = 0):
         self.n, self.config, self.dt = n, config, control_period
         z = np.zeros(n)
         self.ticks = np.zeros(n, dtype=np.int64)
@@ -195,7 +198,11 @@ class MetricsAccumulator:
         self.progress_max = np.full(n, -np.inf)
         self.reach10, self.reach90 = np.full(n, np.nan), np.full(n, np.nan)
         self._previous: tuple[np.ndarray, np.ndarray] | None = None
-        self._moments: list[tuple[np.ndarray, np.ndarray]] = []
+        # The moments of the window's ticks, (3, window ticks, N), as the engine's rows lie in memory.
+        # The window of every vehicle starts at the same tick (the transient's end) and runs as long
+        # as its record, so vehicle i's signal is the first count[i] of them.
+        self._moments = np.empty((3, max(n_ticks - math.ceil(config.transient / control_period) + 1, 0), n))
+        self._stored = 0
         self._shares: list[float | None] | None = None
 
     def add(self, first_tick: int, valid: np.ndarray, columns: TickColumns) -> None:
@@ -208,7 +215,7 @@ class MetricsAccumulator:
           columns: the chunk's data.
         """
         c = columns
-        error = np.sqrt((c.error**2).sum(axis=2))
+        error = c.error_norm
         yaw_error, cos_tilt, command, d_hat, d_true = c.yaw_error, c.cos_tilt, c.command, c.d_hat, c.d_true
         saturated, achieved = c.saturated, c.achieved
         t_count = len(error)
@@ -242,12 +249,13 @@ class MetricsAccumulator:
         self.saturated += (saturated if whole else saturated & valid).sum(axis=0)
         # Masked, not weighted: past a record's end the values may be infinite, and 0 · ∞ is NaN.
         self.thrust_effort += _kept(command[:, :, 0] ** 2, valid, whole).sum(axis=0) * self.dt
-        self.moment_effort += _kept((command[:, :, 1:4] ** 2).sum(axis=2), valid, whole).sum(axis=0) * self.dt
+        self.moment_effort += _kept(squared_norm(command[:, :, 1:4]), valid, whole).sum(axis=0) * self.dt
         # Momentum theory: a rotor's ideal induced power is f^1.5/√(2ρA); the sum of f^1.5 is its proxy.
-        self.rotor_energy += _kept((np.abs(c.rotor_thrust) ** 1.5).sum(axis=2), valid, whole).sum(axis=0) * self.dt
+        f = np.abs(c.rotor_thrust)
+        self.rotor_energy += _kept(np.einsum("...k,...k->...", f, np.sqrt(f)), valid, whole).sum(axis=0) * self.dt
         e = c.estimate_error
         if e is not None:  # None: the controller saw the true state
-            norms = np.stack([(e[:, :, 3 * k : 3 * k + 3] ** 2).sum(axis=2) for k in range(4)], axis=2)
+            norms = np.stack([squared_norm(e[:, :, 3 * k : 3 * k + 3]) for k in range(4)], axis=2)
             self.estimate2 += _kept(norms, valid[:, :, None], whole).sum(axis=0)
         self._step_response(first_tick, valid, c.error, time)
         in_window = time >= self.config.transient
@@ -268,8 +276,19 @@ class MetricsAccumulator:
         self.d_count += (window & finite).sum(axis=0)
         wrench_error = achieved - command
         self.thrust_error2 += _kept(wrench_error[:, :, 0] ** 2, window, everything).sum(axis=0)
-        self.moment_error2 += _kept((wrench_error[:, :, 1:4] ** 2).sum(axis=2), window, everything).sum(axis=0)
-        self._moments.append((moment[-t_count:].copy(), window))
+        self.moment_error2 += _kept(squared_norm(wrench_error[:, :, 1:4]), window, everything).sum(axis=0)
+        # (The chunk's own moments, a view in the engine's memory order, from the window's first tick on.)
+        self._store_moments(command[int(np.argmax(in_window)) :, :, 1:4])
+
+    def _store_moments(self, moment: np.ndarray) -> None:
+        """Append the window's ticks of a chunk's moments, shape (t, N, 3), to the store."""
+        stop = self._stored + len(moment)
+        if stop > self._moments.shape[1]:  # a run longer than announced: grow, doubling
+            grown = np.empty((3, max(stop, 2 * self._moments.shape[1]), self.n))
+            grown[:, : self._stored] = self._moments[:, : self._stored]
+            self._moments = grown
+        self._moments[:, self._stored : stop] = moment.transpose(2, 0, 1)
+        self._stored = stop
 
     def _step_response(self, first_tick: int, valid: np.ndarray, error: np.ndarray, time: np.ndarray) -> None:
         if self._e0 is None:
@@ -277,7 +296,7 @@ class MetricsAccumulator:
         e0 = self._e0
         size = np.sqrt((e0**2).sum(axis=1))
         unit = e0 / np.where(size > 0, size, 1.0)[:, None]
-        progress = 1.0 - (error * unit).sum(axis=2) / np.where(size > 0, size, np.inf)  # (T, N)
+        progress = 1.0 - np.einsum("tnk,nk->tn", error, unit) / np.where(size > 0, size, np.inf)  # (T, N)
         progress = np.where(valid, progress, -np.inf)
         self.progress_max = np.maximum(self.progress_max, progress.max(axis=0))
         for level, store in ((0.1, self.reach10), (0.9, self.reach90)):
@@ -336,20 +355,14 @@ class MetricsAccumulator:
         return self._shares[i]
 
     def _power_shares(self) -> list[float | None]:
-        # Every vehicle's windowed moments; those with the same window share one FFT call.
-        moment = np.concatenate([m for m, _ in self._moments])  # (T, N, 3)
-        window = np.concatenate([w for _, w in self._moments])  # (T, N)
+        # Vehicles whose windows are as long share FFT calls; a window is the first count[i] stored ticks.
         shares: list[float | None] = [None] * self.n
-        by_window: dict[bytes, list[int]] = {}
-        for i in range(self.n):
-            by_window.setdefault(np.packbits(window[:, i]).tobytes(), []).append(i)
-        for members in by_window.values():
-            rows = np.nonzero(window[:, members[0]])[0]
-            # A window is a range of ticks (from the transient to the record's end): slice, do not copy.
-            ticks = slice(rows[0], rows[-1] + 1) if len(rows) and rows[-1] - rows[0] + 1 == len(rows) else rows
-            columns = slice(members[0], members[-1] + 1) if members == list(range(members[0], members[-1] + 1)) \
-                else members  # fmt: skip
-            signal = moment[ticks][:, columns]  # (t, k, 3)
+        by_length: dict[int, list[int]] = {}
+        for i, count in enumerate(self.count.astype(int).tolist()):
+            by_length.setdefault(count, []).append(i)
+        for length, members in by_length.items():
+            vehicles = slice(members[0], members[-1] + 1) if members[-1] - members[0] + 1 == len(members) else members
+            signal = self._moments[:, :length, vehicles].transpose(2, 0, 1)  # (k, 3, length)
             for k, share in zip(members, power_shares_above(signal, self.dt, 10.0)):
                 shares[k] = share
         return shares
@@ -360,27 +373,48 @@ def _kept(values: np.ndarray, mask: np.ndarray, everything: bool) -> np.ndarray:
     return values if everything else np.where(mask, values, 0.0)
 
 
+_FFT_BLOCK = 2**18  # samples per FFT call: the spectra of a block stay in cache while they are summed
+
+
 def power_shares_above(signal: np.ndarray, dt: float, cutoff: float) -> list[float | None]:
     """:func:`power_share_above` of k signals at once.
 
     Args:
-      signal: shape (n, k, c): k signals of n samples, the powers of their c columns summed.
+      signal: shape (k, c, n): k signals of n samples (time last, the FFT's axis), the powers of
+        their c columns summed.
       dt: sample period, s.
       cutoff: frequency, Hz.
     """
-    n, k = signal.shape[0], signal.shape[1]
+    k, n = signal.shape[0], signal.shape[2]
     if n < 16:
         return [None] * k
-    finite = np.isfinite(signal).all(axis=(0, 2))
-    x = signal if finite.all() else np.where(finite[None, :, None], signal, 0.0)
-    # The mean removed is the zero-frequency bin set to 0: the rest of the spectrum does not change.
-    transform = np.fft.rfft(x, axis=0)  # (f, k, 3)
-    transform[0] = 0.0
-    spectrum = transform.real**2 + transform.imag**2
     frequency = np.fft.rfftfreq(n, dt)
-    total = spectrum.sum(axis=(0, 2))
-    high = spectrum[frequency > cutoff].sum(axis=(0, 2))
+    above = int(np.searchsorted(frequency, cutoff, side="right"))  # the first bin above the cutoff
+    high, total = np.zeros(k), np.zeros(k)
+    finite = np.isfinite(signal).all(axis=(1, 2))
+    block = max(1, _FFT_BLOCK // (n * signal.shape[1]))
+    for start in range(0, k, block):
+        x = signal[start : start + block]
+        ok = finite[start : start + block]
+        if not ok.all():
+            x = np.where(ok[:, None, None], x, 0.0)
+        # The mean removed is the zero-frequency bin set to 0: the rest of the spectrum does not change.
+        transform = np.fft.rfft(x, axis=2)  # (b, c, f)
+        transform[:, :, 0] = 0.0
+        # |X|² summed as re² + im², without the array of |X|².
+        re, im = transform.real, transform.imag
+        high[start : start + block] = _power(re[:, :, above:]) + _power(im[:, :, above:])
+        total[start : start + block] = _power(re[:, :, :above]) + _power(im[:, :, :above]) + high[start : start + block]
     return [float(h / t) if ok and t > 0 else None for h, t, ok in zip(high, total, finite)]
+
+
+def _power(x: np.ndarray) -> np.ndarray:
+    return np.einsum("ijk,ijk->i", x, x)
+
+
+def squared_norm(x: np.ndarray) -> np.ndarray:
+    """Σ x² over the last axis (of a few columns: NumPy's own sum over a short last axis is four times slower)."""
+    return np.einsum("...k,...k->...", x, x)
 
 
 def compute_metrics(result: SimResult, transient: float, settle_band: float) -> Metrics:
@@ -391,7 +425,7 @@ def compute_metrics(result: SimResult, transient: float, settle_band: float) -> 
       transient: start of the window for RMSE and maxima, s.
       settle_band: band of the settling time, m.
     """
-    acc = MetricsAccumulator(1, MetricsConfig(transient, settle_band), result.control_period)
+    acc = MetricsAccumulator(1, MetricsConfig(transient, settle_band), result.control_period, len(result.time))
     acc.add(0, np.ones((len(result.time), 1), dtype=bool), columns_of(result))
     return acc.metrics(0, result.completed)
 
@@ -403,7 +437,8 @@ def columns_of(result: SimResult) -> TickColumns:
                                result.measured_euler - result.euler, result.measured_omega_body - result.omega_body],
                               axis=1)  # fmt: skip
     return TickColumns(
-        error=result.position_error[:, None, :], yaw_error=(result.euler[:, 2] - result.reference_yaw)[one],
+        error=result.position_error[:, None, :], error_norm=np.linalg.norm(result.position_error, axis=1)[:, None],
+        yaw_error=(result.euler[:, 2] - result.reference_yaw)[one],
         cos_tilt=_cos_tilt(result.quaternion)[one], command=np.column_stack([result.thrust, result.moment])[:, None],
         achieved=np.column_stack([result.achieved_thrust, result.achieved_moment])[:, None],
         rotor_thrust=result.rotor_thrust[:, None], saturated=result.rotor_saturated[one],

@@ -61,7 +61,7 @@ class AttitudeDisturbance:
     pitch: Expression
     yaw: Expression
 
-    target = "angular_acceleration"  # what it adds to (see sample_disturbances_many)
+    target = "angular_acceleration"  # what it adds to (see DisturbanceBatch)
     components = ("roll", "pitch", "yaw")
 
     def sample(self, time: np.ndarray, out: DisturbanceSamples) -> None:
@@ -144,46 +144,62 @@ def sample_disturbances(disturbances: Sequence[Disturbance], time: np.ndarray) -
     return out
 
 
-def sample_disturbances_many(
-    entries: Sequence[Sequence[Disturbance]], time: np.ndarray
-) -> tuple[np.ndarray, np.ndarray]:
-    """Every vehicle's disturbances on one time grid: angular acceleration and force, shapes (n, N, 3).
+class DisturbanceBatch:
+    """Every vehicle's disturbances, sampled together on each chunk's time grid.
 
     The same sums as :func:`sample_disturbances` per vehicle. A campaign mostly varies a number in
     an otherwise shared scenario, so vehicles whose entries differ only in constant components are
-    sampled together: their expressions of t once, their constants as a column.
+    sampled together: their expressions of t once, their constants as a column. The groups are
+    found once, when the batch is made.
 
     Args:
       entries: each vehicle's disturbances.
-      time: sample times, s, shape (n,).
     """
-    n = len(entries)
-    angular = np.zeros((len(time), n, 3))
-    force = np.zeros((len(time), n, 3))
-    groups: dict[tuple, list[int]] = {}
-    for i, vehicle in enumerate(entries):
-        if vehicle:
-            groups.setdefault(tuple(_structure(d) for d in vehicle), []).append(i)
-    for key, members in groups.items():
-        first = entries[members[0]]
-        if any(k[0] == "sampled" for k in key):  # e.g. seeded gusts: each vehicle its own draws
-            for i in members:
-                samples = sample_disturbances(entries[i], time)
-                angular[:, i], force[:, i] = samples.angular_acceleration, samples.force
-            continue
-        for k, entry in enumerate(first):
-            active = _window(time, entry.start, entry.end)
-            if not active.any():
+
+    def __init__(self, entries: Sequence[Sequence[Disturbance]]) -> None:
+        self.entries = [tuple(e) for e in entries]
+        groups: dict[tuple, list[int]] = {}
+        for i, vehicle in enumerate(self.entries):
+            if vehicle:
+                groups.setdefault(tuple(_structure(d) for d in vehicle), []).append(i)
+        self._groups = [(key, members, _as_slice(members)) for key, members in groups.items()]
+        # Each group's constant components as columns over its members, drawn once.
+        self._constants = {
+            (g, k, name): np.array([getattr(self.entries[i][k], name).constant for i in members])
+            for g, (_, members, _) in enumerate(self._groups)
+            for k, entry in enumerate(self.entries[members[0]])
+            for name in getattr(entry, "components", ())
+            if getattr(entry, name).constant is not None
+        }
+
+    def sample_into(self, time: np.ndarray, angular: np.ndarray, force: np.ndarray) -> None:
+        """Write the angular accelerations and forces at ``time`` (s, shape (T,)) into the zeroed
+        ``angular`` and ``force`` (rad/s² and N, shapes (T, N, 3))."""
+        for g, (key, members, columns) in enumerate(self._groups):
+            if any(k[0] == "sampled" for k in key):  # e.g. seeded gusts: each vehicle its own draws
+                for i in members:
+                    samples = sample_disturbances(self.entries[i], time)
+                    angular[:, i], force[:, i] = samples.angular_acceleration, samples.force
                 continue
-            out = angular if entry.target == "angular_acceleration" else force
-            for axis, name in enumerate(entry.components):
-                expr = getattr(entry, name)
-                if expr.constant is not None:
-                    column = np.array([getattr(entries[i][k], name).constant for i in members])
-                    out[np.ix_(active, members, [axis])] += column[None, :, None]
-                else:
-                    out[np.ix_(active, members, [axis])] += expr.value(time[active])[:, None, None]
-    return angular, force
+            for k, entry in enumerate(self.entries[members[0]]):
+                active = np.nonzero(_window(time, entry.start, entry.end))[0]
+                if not len(active):
+                    continue
+                ticks = slice(active[0], active[-1] + 1)  # a window is a span of time
+                out = angular if entry.target == "angular_acceleration" else force
+                for axis, name in enumerate(entry.components):
+                    expr = getattr(entry, name)
+                    if expr.constant is not None:
+                        out[ticks, columns, axis] += self._constants[g, k, name][None, :]
+                    else:
+                        out[ticks, columns, axis] += expr.value(time[ticks])[:, None]
+
+
+def _as_slice(members: list[int]) -> slice | list[int]:
+    # Consecutive vehicles as a slice: a view to add into, not a gather and a scatter.
+    if members == list(range(members[0], members[-1] + 1)):
+        return slice(members[0], members[-1] + 1)
+    return members
 
 
 def _structure(entry: Disturbance) -> tuple:
