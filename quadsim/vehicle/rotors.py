@@ -119,9 +119,13 @@ class Allocator:
         thrust_column = a[:, 0]
         if not (thrust_column > 0).all():
             raise ValueError("every rotor must contribute positive thrust to the collective")
-        self._aT = thrust_column
         self._low_list = (self._lo[0] / thrust_column).tolist()  # vehicle 0's L and H, for the scalar form
         self._high_list = (self._hi[0] / thrust_column).tolist()
+        # The vectorized form's constants, rotor-major (4, N) or (4, 1); per pair (i, j) of rotors, H_j − L_i.
+        self._columns_as_rows = tuple(a[:, k : k + 1] for k in range(4))
+        self._lo_rows, self._hi_rows = self._lo.T.copy(), self._hi.T.copy()
+        self._low_rows, self._high_rows = self._lo_rows / a[:, 0:1], self._hi_rows / a[:, 0:1]
+        self._span_rows = self._high_rows[_PAIR_ROWS[1]] - self._low_rows[_PAIR_ROWS[0]]
 
     # -- one vehicle ----------------------------------------------------------------------
     def allocate(self, thrust: float, mx: float, my: float, mz: float) -> list[float]:
@@ -150,16 +154,40 @@ class Allocator:
         a = self.matrix
         if not self.limited:
             return np.column_stack([thrust, moment]) @ a.T
-        rp = moment[:, 0:1] * a[:, 1] + moment[:, 1:2] * a[:, 2]
-        yaw = moment[:, 2:3] * a[:, 3]
-        f = thrust[:, None] * a[:, 0] + rp + yaw
-        reachable = ((f >= self._lo) & (f <= self._hi)).all(axis=1)
+        # Rotor-major (4, N) from here on: every step is an elementwise ufunc over rows of N, and
+        # every reduction runs across rows rather than along a short last axis.
+        mx, my, mz = moment.T
+        a_t, a_x, a_y, a_z = self._columns_as_rows
+        rp = mx * a_x + my * a_y
+        yaw = mz * a_z
+        f = thrust * a_t + rp + yaw
+        lo, hi = self._lo_rows, self._hi_rows
+        reachable = np.logical_and.reduce((f >= lo) & (f <= hi), axis=0)
         if reachable.all():
-            return f
-        return np.where(reachable[:, None], f, _prioritize_many(thrust, rp, yaw, self._aT, self._lo, self._hi))
+            return f.T
+        return np.where(reachable, f, self._prioritize_many(thrust, rp, yaw)).T
+
+    def _prioritize_many(self, thrust: np.ndarray, rp: np.ndarray, yaw: np.ndarray) -> np.ndarray:
+        # _prioritize over N vehicles, in its order of operations: rp and yaw (4, N), thrust (N,).
+        a_t, lo, hi, low, high = self._columns_as_rows[0], self._lo_rows, self._hi_rows, self._low_rows, self._high_rows
+        g = rp / a_t
+        pair_i, pair_j = _PAIR_ROWS
+        dg = g[pair_j] - g[pair_i]  # (12, N): g_j − g_i of every ordered pair
+        with np.errstate(divide="ignore", invalid="ignore"):
+            bounds = np.where(dg > 0.0, self._span_rows / dg, np.inf)
+        s = np.maximum(np.minimum(np.minimum.reduce(bounds, axis=0), 1.0), 0.0)
+        t_lo = np.maximum.reduce(low - s * g, axis=0)
+        t_hi = np.minimum.reduce(high - s * g, axis=0)
+        t = np.where(t_lo <= t_hi, np.minimum(np.maximum(thrust, t_lo), t_hi), 0.5 * (t_lo + t_hi))
+        base = a_t * t + s * rp
+        with np.errstate(divide="ignore", invalid="ignore"):
+            room = np.where(yaw > 0.0, (hi - base) / yaw, np.where(yaw < 0.0, (lo - base) / yaw, np.inf))
+        k = np.maximum(np.minimum(np.minimum.reduce(room, axis=0), 1.0), 0.0)
+        return np.minimum(np.maximum(base + k * yaw, lo), hi)
 
 
 _PAIRS = tuple((i, j) for i in range(4) for j in range(4) if i != j)
+_PAIR_ROWS = (np.array([i for i, _ in _PAIRS]), np.array([j for _, j in _PAIRS]))  # the same pairs, as two index rows
 
 
 def _prioritize(thrust, rp, yaw, a_t, lo, hi, low, high) -> list[float]:
@@ -195,25 +223,6 @@ def _prioritize(thrust, rp, yaw, a_t, lo, hi, low, high) -> list[float]:
         k = 0.0
     out = [base[0] + k * yaw[0], base[1] + k * yaw[1], base[2] + k * yaw[2], base[3] + k * yaw[3]]
     return [min(max(out[i], lo[i]), hi[i]) for i in range(4)]
-
-
-def _prioritize_many(thrust, rp, yaw, a_t, lo, hi) -> np.ndarray:
-    # _prioritize over N vehicles; arrays of shape (N, 4), thrust (N,).
-    g = rp / a_t
-    low, high = lo / a_t, hi / a_t
-    dg = g[:, None, :] - g[:, :, None]  # [n, i, j] = g_j − g_i
-    span = high[:, None, :] - low[:, :, None]  # H_j − L_i
-    with np.errstate(divide="ignore", invalid="ignore"):
-        bounds = np.where(dg > 0.0, span / np.where(dg > 0.0, dg, 1.0), np.inf)
-    s = np.maximum(np.minimum(bounds.min(axis=(1, 2)), 1.0), 0.0)[:, None]
-    t_lo = (low - s * g).max(axis=1)
-    t_hi = (high - s * g).min(axis=1)
-    t = np.where(t_lo <= t_hi, np.minimum(np.maximum(thrust, t_lo), t_hi), 0.5 * (t_lo + t_hi))
-    base = a_t * t[:, None] + s * rp
-    with np.errstate(divide="ignore", invalid="ignore"):
-        room = np.where(yaw > 0.0, (hi - base) / yaw, np.where(yaw < 0.0, (lo - base) / yaw, np.inf))
-    k = np.maximum(np.minimum(room.min(axis=1), 1.0), 0.0)[:, None]
-    return np.minimum(np.maximum(base + k * yaw, lo), hi)
 
 
 class RotorStage:
