@@ -134,14 +134,14 @@ class Allocator:
         if not self.limited:
             return [t0 * thrust + x0 * mx + y0 * my + z0 * mz, t1 * thrust + x1 * mx + y1 * my + z1 * mz,
                     t2 * thrust + x2 * mx + y2 * my + z2 * mz, t3 * thrust + x3 * mx + y3 * my + z3 * mz]  # fmt: skip
-        rp = [x0 * mx + y0 * my, x1 * mx + y1 * my, x2 * mx + y2 * my, x3 * mx + y3 * my]
-        yaw = [z0 * mz, z1 * mz, z2 * mz, z3 * mz]
-        f = [t0 * thrust + rp[0] + yaw[0], t1 * thrust + rp[1] + yaw[1], t2 * thrust + rp[2] + yaw[2],
-             t3 * thrust + rp[3] + yaw[3]]  # fmt: skip
+        r0, r1, r2, r3 = x0 * mx + y0 * my, x1 * mx + y1 * my, x2 * mx + y2 * my, x3 * mx + y3 * my
+        w0, w1, w2, w3 = z0 * mz, z1 * mz, z2 * mz, z3 * mz
+        f0, f1, f2, f3 = t0 * thrust + r0 + w0, t1 * thrust + r1 + w1, t2 * thrust + r2 + w2, t3 * thrust + r3 + w3
         lo, hi = self._lo_list, self._hi_list
-        if lo[0] <= f[0] <= hi[0] and lo[1] <= f[1] <= hi[1] and lo[2] <= f[2] <= hi[2] and lo[3] <= f[3] <= hi[3]:
-            return f  # the rotors can make the whole wrench
-        return _prioritize(thrust, rp, yaw, (t0, t1, t2, t3), lo, hi, self._low_list, self._high_list)
+        if lo[0] <= f0 <= hi[0] and lo[1] <= f1 <= hi[1] and lo[2] <= f2 <= hi[2] and lo[3] <= f3 <= hi[3]:
+            return [f0, f1, f2, f3]  # the rotors can make the whole wrench
+        return _prioritize(thrust, [r0, r1, r2, r3], [w0, w1, w2, w3], (t0, t1, t2, t3), lo, hi, self._low_list,
+                           self._high_list)  # fmt: skip
 
     # -- N vehicles -----------------------------------------------------------------------
     def allocate_many(self, thrust: np.ndarray, moment: np.ndarray) -> np.ndarray:
@@ -273,15 +273,17 @@ class RotorStage:
         if not self.lagged:
             return [command[0] * effectiveness[0], command[1] * effectiveness[1], command[2] * effectiveness[2],
                     command[3] * effectiveness[3]]  # fmt: skip
-        level, gain, lo, hi = self._level, self._gain_list, self._lo_list, self._hi_list
-        out = [0.0] * 4
-        for i in range(4):
-            f = level[i]
-            out[i] = f * effectiveness[i]
-            u = command[i]
-            u = lo[i] if u < lo[i] else hi[i] if u > hi[i] else u
-            level[i] = f + (u - f) * gain[i]
-        return out
+        # Written out rotor by rotor: a loop over four would cost as much again on the per-step path.
+        (f0, f1, f2, f3), (g0, g1, g2, g3) = self._level, self._gain_list
+        (lo0, lo1, lo2, lo3), (hi0, hi1, hi2, hi3) = self._lo_list, self._hi_list
+        u0, u1, u2, u3 = command
+        u0 = lo0 if u0 < lo0 else hi0 if u0 > hi0 else u0
+        u1 = lo1 if u1 < lo1 else hi1 if u1 > hi1 else u1
+        u2 = lo2 if u2 < lo2 else hi2 if u2 > hi2 else u2
+        u3 = lo3 if u3 < lo3 else hi3 if u3 > hi3 else u3
+        self._level = [f0 + (u0 - f0) * g0, f1 + (u1 - f1) * g1, f2 + (u2 - f2) * g2, f3 + (u3 - f3) * g3]
+        e0, e1, e2, e3 = effectiveness
+        return [f0 * e0, f1 * e1, f2 * e2, f3 * e3]
 
     def step_many(self, command: np.ndarray, effectiveness: np.ndarray) -> np.ndarray:
         """Thrusts of N vehicles' rotors during this step, N, shape (N, 4), and advance the motors.
