@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import platform
 import sys
 import time
@@ -57,13 +58,24 @@ def bare_mj_step_us(steps: int = 12000) -> float:
     return best_of(bare) / steps * 1e6
 
 
-def _cli_seconds(args: list[str], repeats: int = 7) -> float:
+def _cli_seconds(variants: list[list[str]], repeats: int = 11) -> list[float]:
+    """Smallest wall time of ``quadsim run … --no-record`` for each argument list, s.
+
+    The variants take turns, repeat after repeat, so that a machine whose speed drifts (a shared VM)
+    slows them alike rather than one more than the other.
+    """
     import subprocess
     import tempfile
 
+    best = [math.inf] * len(variants)
     with tempfile.TemporaryDirectory() as tmp:
-        command = [sys.executable, "-m", "quadsim", "run", *args, "--no-record", "--out", tmp]
-        return best_of(lambda: subprocess.run(command, capture_output=True, check=False), repeats=repeats)
+        for _ in range(repeats):
+            for i, args in enumerate(variants):
+                command = [sys.executable, "-m", "quadsim", "run", *args, "--no-record", "--out", tmp]
+                start = time.perf_counter()
+                subprocess.run(command, capture_output=True, check=False)
+                best[i] = min(best[i], time.perf_counter() - start)
+    return best
 
 
 def bench_single_run() -> dict:
@@ -84,8 +96,7 @@ def bench_single_run() -> dict:
     for label, name, extra in cases:
         sets = [a for e in extra for a in ("--set", e)]
         base = [name, "-c", "eso-dsmc", "--name", "bench", *sets]
-        long = _cli_seconds([*base, "--set", "duration=12"])
-        short = _cli_seconds([*base, "--set", "duration=0.5"])
+        long, short = _cli_seconds([[*base, "--set", "duration=12"], [*base, "--set", "duration=0.5"]])
         scenario = load_scenario(name, [*extra, "duration=12"])
         loop = best_of(lambda s=scenario: run_scenario(s, "eso-dsmc"), repeats=5) / 12000 * 1e6
         out[label] = {

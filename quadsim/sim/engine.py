@@ -359,8 +359,9 @@ def _ticks_one(plant, law, allocator, rotors, times, trajectory, world, effectiv
       exception that update raised (None if none did).
     """
     references = list(map(_new_tuple, repeat(ReferenceSample), trajectory.rows()))
-    dist_rows = world[:, 0].tolist() if world.any() else _Repeat(_STILL)
-    eff_rows = _Repeat(_HEALTHY) if effectiveness is None else effectiveness[:, 0].tolist()
+    # A quiet chunk's rows are one tuple, repeated: a list of the same object indexes at C speed.
+    dist_rows = world[:, 0].tolist() if world.any() else [_STILL] * len(world)
+    eff_rows = [_HEALTHY] * len(world) if effectiveness is None else effectiveness[:, 0].tolist()
     # Healthy ideal rotors make exactly the commanded wrench: allocation and mixing cancel (B·B⁻¹ = I),
     # so the wrench goes straight to the plant and the rotor commands are recorded per chunk.
     direct = not rotors.lagged and effectiveness is None and not per_rotor
@@ -579,18 +580,6 @@ class _WindAtVehicle:
         """End a chunk: one vehicle's added winds go into the world array that the record reads."""
         if self._added:
             self._world[: len(self._added), 0, 6:9] += _as_array(self._added, 3)
-
-
-class _Repeat:
-    """The same row for every index (a quiet chunk's disturbance, healthy rotors)."""
-
-    __slots__ = ("row",)
-
-    def __init__(self, row: tuple) -> None:
-        self.row = row
-
-    def __getitem__(self, index: int) -> tuple:
-        return self.row
 
 
 def _as_array(records: list, width: int) -> np.ndarray:

@@ -437,7 +437,7 @@ def columns_of(result: SimResult) -> TickColumns:
                                result.measured_euler - result.euler, result.measured_omega_body - result.omega_body],
                               axis=1)  # fmt: skip
     return TickColumns(
-        error=result.position_error[:, None, :], error_norm=np.linalg.norm(result.position_error, axis=1)[:, None],
+        error=result.position_error[:, None, :], error_norm=np.sqrt(squared_norm(result.position_error))[:, None],
         yaw_error=(result.euler[:, 2] - result.reference_yaw)[one],
         cos_tilt=_cos_tilt(result.quaternion)[one], command=np.column_stack([result.thrust, result.moment])[:, None],
         achieved=np.column_stack([result.achieved_thrust, result.achieved_moment])[:, None],
