@@ -541,9 +541,12 @@ class _TurbulenceSlot:
         self.sheared = bool(self.mean_x.any() or self.mean_y.any())
         self.x0, self.y0 = origin[:, 0].copy(), origin[:, 1].copy()
         self.inverse_period = 1.0 / period
-        self._table = np.zeros((n * 2, 3))  # every vehicle's samples, (N·M, 3), row i·M + k
-        self._length = 0  # M, samples per vehicle in the table
-        self._rows = np.arange(n) * 0
+        # Every vehicle's samples, (N, capacity, 3), and the same memory as rows (N·capacity, 3): sample
+        # k of vehicle i is row i·capacity + k. The capacity doubles when it is outgrown.
+        self._samples = np.zeros((n, 0, 3))
+        self._table = self._samples.reshape(-1, 3)
+        self._length = 0  # samples per vehicle in the table
+        self._rows = np.zeros(n, dtype=np.int64)
         self._u, self._s, self._f = np.empty(n), np.empty(n), np.empty(n)
         self._f_column = self._f[:, None]  # a view, taken once
         self._i = np.empty(n, dtype=np.int64)
@@ -551,20 +554,24 @@ class _TurbulenceSlot:
         self._low, self._high = np.empty((n, 3)), np.empty((n, 3))
 
     def _grow(self, count: int) -> None:
-        # Generate every vehicle's pattern to ``count`` samples and lay them out again (rarely: in blocks).
+        # Generate every vehicle's pattern to ``count`` samples (rarely: in blocks) and copy in the new ones.
         present = [g for g in self.generators if g is not None]
         for g in present:
             g.extend(count)
         length = max(len(g) for g in present)
         for g in present:  # all alike, so that no vehicle reads another's padding
             g.extend(length)
-        table = np.zeros((len(self.generators), length, 3))
+        n, capacity = self._samples.shape[0:2]
+        if length > capacity:
+            grown = np.zeros((n, max(length, 2 * capacity), 3))
+            grown[:, : self._length] = self._samples[:, : self._length]
+            self._samples, self._table = grown, grown.reshape(-1, 3)
+            self._rows = np.arange(n) * grown.shape[1]
+        start = self._length
         for i, g in enumerate(self.generators):
             if g is not None:
-                table[i, : len(g)] = np.array(g.values).T[:length]
-        self._table = table.reshape(-1, 3)
+                self._samples[i, start:length] = np.array([v[start:length] for v in g.values]).T
         self._length = length
-        self._rows = np.arange(len(self.generators)) * length
 
     def add(self, t: float, x: np.ndarray, y: np.ndarray, z: np.ndarray, out: np.ndarray,
             shear: np.ndarray) -> None:  # fmt: skip
