@@ -110,6 +110,14 @@ def test_compare_exits_0_when_every_bound_is_met(tmp_path, capsys):
     assert (tmp_path / "hover__compare" / "compare.md").is_file(), "the plain scenario keeps its folder"
 
 
+def test_compare_judges_a_run_the_scenario_expects_to_diverge_as_run_does(tmp_path, capsys):
+    # x500_helix expects eso-dsmc to diverge (its rotors cannot hold the paper's gains): a diverged run
+    # is then as expected, for compare as for run; and a run that completes against that is not.
+    assert main(["run", "x500_helix", "-c", "eso-dsmc", "--no-record", "--out", str(tmp_path / "r")]) == 0
+    assert main(["compare", "x500_helix", "-c", "eso-dsmc", "-c", "pd", "--out", str(tmp_path / "c")]) == 0
+    assert main(["compare", "x500_helix", "-c", "eso-dsmc", "--set", "duration=1", "--out", str(tmp_path / "s")]) == 1
+
+
 def test_compare_on_the_ideal_plant(tmp_path, capsys):
     assert main(["compare", "hover", "-c", "pd", "--plant", "ideal", "--out", str(tmp_path)]) == 0
     assert "(ideal plant)" in capsys.readouterr().out

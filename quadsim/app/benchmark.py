@@ -61,12 +61,12 @@ def _cell(run: VariantRun | None) -> str:
     if run is None:
         return ""
     record = run.record
-    if not record.result.completed:
-        return f"diverged at {record.result.end_time:.1f} s"
+    judged = bool(record.expectations) or record.expected_status != "completed"
+    verdict = "" if not judged else (" ✓" if record.ok else " ✗")
+    if not record.result.completed:  # diverged or failed, and when
+        return f"{record.result.status.value} at {record.result.end_time:.1f} s{verdict}"
     rmse = record.metrics.get("position_rmse")
     saturation = record.metrics.get("rotor_saturation")
-    bounds = record.expectations
-    verdict = "" if not bounds else (" ✓" if all(ok for *_, ok in bounds) else " ✗")
     text = "–" if rmse is None else f"{rmse * 1000:.1f} mm"
     if saturation:
         text += f", sat {saturation:.0%}"

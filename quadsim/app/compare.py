@@ -145,8 +145,8 @@ def _judge(runs: list[VariantRun], scenarios: list) -> list[VariantRun]:
 
 
 def run_ok(run: VariantRun) -> bool:
-    """Completed and within every bound of the scenario's ``[expect]``, as ``quadsim run`` judges it."""
-    return run.record.result.completed and all(ok for *_, ok in run.record.expectations)
+    """Ended as the scenario expects and within every bound of its ``[expect]``, as ``quadsim run`` judges it."""
+    return run.record.ok
 
 
 def bounds_cell(run: VariantRun, missing: str = "-") -> str:

@@ -72,6 +72,7 @@ class RunOutcome:
             overrides=tuple(self.scenario.overrides), metrics=self.metrics.as_dict(),
             expectations=tuple((e.metric, e.describe(), e.value, e.ok) for e in self.expectations),
             gains={k: getattr(gains, k) for k in gains.__dataclass_fields__}, versions=versions, run_id=run_id,
+            expected_status=self.expected_status,
         )  # fmt: skip
 
     def as_dict(self) -> dict:

@@ -195,6 +195,7 @@ class RunRecord:
       gains: gain name → value.
       versions: one line of package versions.
       run_id: the id its run folder's files carry (None for a run that has no folder).
+      expected_status: how the scenario expects the run to end (``completed`` or ``diverged``).
 
     ``result`` is a :class:`SimResult` in memory, or a
     :class:`quadsim.sim.stored.StoredResult` (a ``result.npz`` read a piece at a time).
@@ -212,3 +213,9 @@ class RunRecord:
     gains: dict
     versions: str
     run_id: str | None = None
+    expected_status: str = "completed"
+
+    @property
+    def ok(self) -> bool:
+        """Whether the run ended as the scenario expects and met every bound (as ``quadsim run`` judges it)."""
+        return self.result.status.value == self.expected_status and all(ok for *_, ok in self.expectations)
