@@ -37,6 +37,19 @@ def temporary_path(target: Path, tag: str = "") -> Path:
     return target.parent / f".{target.name}.{tag}{secrets.token_hex(4)}.{os.getpid()}{TEMP_SUFFIX}"
 
 
+def write_atomically(path: Path, text: str) -> None:
+    """Write text to ``path`` through a private temporary file and a rename, so readers never see half a file."""
+    tmp = temporary_path(Path(path))
+    try:
+        with open(tmp, "w", encoding="utf-8") as f:
+            f.write(text)
+            f.flush()
+            os.fsync(f.fileno())  # on disk before the rename makes it the file
+        os.replace(tmp, path)
+    finally:
+        tmp.unlink(missing_ok=True)
+
+
 def _owner(name: str, target_name: str) -> int | None:
     """The pid in a temporary's name, if ``name`` is a temporary of ``target_name``."""
     match = re.fullmatch(rf"\.{re.escape(target_name)}\.[^/]*\.(\d+){re.escape(TEMP_SUFFIX)}", name)

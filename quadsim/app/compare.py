@@ -198,7 +198,7 @@ def write_comparison(runs: Sequence[VariantRun], out: Path, *, title: str) -> li
     Returns:
       the figure files written.
     """
-    from quadsim.app.runs import write_atomically
+    from quadsim.files import write_atomically
     from quadsim.output.figures import comparison_figures
 
     out.mkdir(parents=True, exist_ok=True)

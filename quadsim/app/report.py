@@ -14,7 +14,7 @@ from pathlib import Path
 import numpy as np
 
 from quadsim.app.compare import Variant, VariantRun, markdown_table, run_variants
-from quadsim.app.runs import write_atomically
+from quadsim.files import write_atomically
 from quadsim.output.figures import comparison_figures
 from quadsim.sim.results import SimResult
 

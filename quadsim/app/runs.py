@@ -5,7 +5,6 @@ from __future__ import annotations
 import dataclasses
 import hashlib
 import json
-import os
 import re
 import time
 from collections.abc import Callable, Sequence
@@ -17,7 +16,7 @@ import numpy as np
 from controllers import make_batch_controller, make_controller, plugins
 from quadsim.config.scenario import Scenario, scenario_label
 from quadsim.errors import ConfigError, ControllerError, QuadsimError
-from quadsim.files import FolderTransaction, output_error, temporary_path
+from quadsim.files import FolderTransaction, output_error
 from quadsim.sim.engine import EngineConfig, VehicleOutcome, VehicleRun, sensing_key, simulate
 from quadsim.sim.metrics import ExpectationResult, Metrics, MetricsAccumulator, check_expectations
 from quadsim.sim.results import RunRecord, SimResult, Status
@@ -407,16 +406,6 @@ def run_ids(directory: Path) -> dict[str, str | None]:
     except QuadsimError:
         ids["result.npz"] = None
     return ids
-
-
-def write_atomically(path: Path, text: str) -> None:
-    """Write text to ``path`` through a private temporary file and a rename, so readers never see half a file."""
-    tmp = temporary_path(Path(path))
-    try:
-        tmp.write_text(text, encoding="utf-8")
-        os.replace(tmp, path)
-    finally:
-        tmp.unlink(missing_ok=True)
 
 
 def _jsonable(value):

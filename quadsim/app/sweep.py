@@ -37,7 +37,6 @@ import os
 import re
 import shlex
 import sys
-import tempfile
 import zlib
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
@@ -47,6 +46,7 @@ from typing import Any
 import numpy as np
 
 from quadsim.errors import ConfigError
+from quadsim.files import write_atomically
 
 DISTRIBUTIONS = {"uniform": 2, "normal": 2, "choice": None, "linspace": 3}
 RESULT_METRICS = ("position_rmse", "position_max_error", "settling_time", "yaw_rmse", "max_tilt",
@@ -554,8 +554,8 @@ class ResultsFile:
         document = {"format": CAMPAIGN_FORMAT, "asked": campaign.asked(),
                     "fingerprint": json.loads(campaign.fingerprint)}  # fmt: skip
         if campaign.text is not None:
-            _write_atomically(out / "scenario.toml", campaign.text)
-        _write_atomically(spec, json.dumps(document, indent=2) + "\n")
+            write_atomically(out / "scenario.toml", campaign.text)
+        write_atomically(spec, json.dumps(document, indent=2) + "\n")
 
     def done(self) -> set[int]:
         """Sample ids already written whole (a row cut short by a kill does not count: it is rerun)."""
@@ -623,21 +623,6 @@ def _csv_line(values: Sequence[Any]) -> str:
     buffer = io.StringIO()
     csv.writer(buffer, lineterminator="").writerow(values)
     return buffer.getvalue()
-
-
-def _write_atomically(path: Path, text: str) -> None:
-    """Write through a temporary file of a name of its own, then rename: no reader sees half a file."""
-    handle, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    try:
-        with os.fdopen(handle, "w", encoding="utf-8") as f:
-            f.write(text)
-            f.flush()
-            os.fsync(f.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        with contextlib.suppress(OSError):
-            os.unlink(tmp)
-        raise
 
 
 # How each metric is shown: unit, factor from its SI value, and what a sample without a value means.
@@ -1093,6 +1078,6 @@ def run_campaign(campaign: Campaign, out: Path, *, scheduler: str | None = None,
                     run_local(campaign, todo, results.append, n_workers, note, tracker)
     rows = results.rows()
     summary = summarize(campaign, rows)
-    _write_atomically(out / "summary.json", json.dumps(summary, indent=2) + "\n")
+    write_atomically(out / "summary.json", json.dumps(summary, indent=2) + "\n")
     write_figures(campaign, rows, out / "figures")
     return summary
