@@ -387,9 +387,7 @@ def sweep(scenario: str | Path, controller: ControllerLike, vary: Mapping[str, s
             table[column] = np.array([float(v) if v not in ("", None) else math.nan for v in values])
     metrics = {k: MetricSummary(**{f: v[f] for f in ("mean", "std", "p50", "p95", "worst", "count", "of", "unit")})
                for k, v in summary["metrics"].items()}  # fmt: skip
-    from quadsim.config.scenario import load_scenario
-
-    scenario_name = load_scenario(campaign.scenario, overrides, allow_import=campaign.import_policy()).name
+    scenario_name = campaign.load().name  # from the text the campaign was made with, not the file again
     return SweepResult(scenario_name, name, summary["samples"], summary["completed"], summary["failed"],
                        summary["failure_rate"] or 0.0, metrics, table, summary.get("worst"), folder)  # fmt: skip
 
