@@ -41,9 +41,9 @@ _new_tuple = tuple.__new__
 _STATE_WIDTH = len(VehicleState._fields)
 
 
-def shares_stage(a: SensorConfig, b: SensorConfig) -> bool:
-    """Whether two vehicles' sensors can run in one vectorized stage (same latency and fix rate)."""
-    return a.latency == b.latency and a.mocap_rate == b.mocap_rate
+def stage_key(config: SensorConfig) -> tuple[int, float | None]:
+    """What the vehicles of one vectorized stage must share of their sensors: the latency and the fix rate."""
+    return (config.latency, config.mocap_rate)
 
 
 class SensingStage:
@@ -61,9 +61,9 @@ class SensingStage:
         group = [configs] if isinstance(configs, SensorConfig) else list(configs)
         if estimator not in ESTIMATORS:
             raise ValueError(f"unknown estimator {estimator!r}; use one of {', '.join(ESTIMATORS)}")
-        if any(not shares_stage(c, group[0]) for c in group):
+        if len({stage_key(c) for c in group}) > 1:
             raise ValueError("the vehicles of one sensing stage must share the latency and the mocap rate")
-        self.n, self.configs = len(group), group
+        self.n = len(group)
         self.kalman, self.dt, self.g = estimator == "kalman", control_period, gravity
         self.latency = group[0].latency
         self.period = fix_period(group[0], control_period)

@@ -32,7 +32,7 @@ from typing import Any
 import numpy as np
 
 from controllers.base import OUTPUT_WIDTH, ROTORS
-from quadsim.sensing.estimators import SensingStage
+from quadsim.sensing.estimators import SensingStage, stage_key
 from quadsim.sensing.sensors import SensorConfig, draw_block
 from quadsim.sim.clock import substeps
 from quadsim.sim.limits import MAX_COMMAND, NON_FINITE_COMMAND, Limits, first_breach
@@ -296,7 +296,7 @@ def sensing_key(run: VehicleRun) -> tuple | None:
     """What the vehicles of one batch must share about sensing (None: the controller sees the truth)."""
     if run.sensors.perfect and run.estimator == "none":
         return None
-    return (run.estimator, run.sensors.latency, run.sensors.mocap_rate)
+    return (run.estimator, *stage_key(run.sensors))
 
 
 def _warned_end(plant: Any, first: int, length: int, dt: float) -> int:

@@ -97,11 +97,6 @@ class WaypointReference:
     points: tuple[tuple[float, float, float], ...]
     yaw: Expression
 
-    @property
-    def text(self) -> str:
-        """A stable description (campaigns compare references by it)."""
-        return f"waypoints {self.times} {self.points} yaw {self.yaw.text}"
-
     def sample(self, time: np.ndarray) -> ReferenceTrajectory:
         """Sample the path and its exact derivatives at ``time`` (s, shape (n,))."""
         t = np.asarray(time, dtype=float)

@@ -390,7 +390,7 @@ class WindField:
                 tau = 0.0
             elif tau > t + MAX_LEAD:
                 tau = t + MAX_LEAD
-            # DrydenGenerator.at, written out: this runs on every physics step
+            # The pattern's linear interpolation (DrydenGenerator.values), written out: this runs on every physics step
             u = tau * g.inverse_period
             i = int(u)
             vx, vy, vz = g.values
@@ -432,7 +432,6 @@ class LocalWinds:
 
     def __init__(self, fields: Sequence[WindField]):
         n = self.n = len(fields)
-        self.fields = list(fields)
         gusts = [[w for w in f.fronts if isinstance(w, GustWind)] for f in fields]
         ramps = [[w for w in f.fronts if isinstance(w, RampWind)] for f in fields]
         self._gust = _FrontSlots(gusts, n, _gust_row) if any(gusts) else None
