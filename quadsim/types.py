@@ -40,11 +40,19 @@ class RotorGeometry:
         """B with (thrust N, moment x, y, z N·m) = B · (rotor thrusts N), shape (4, 4)."""
         x = np.array([p[0] for p in self.position])
         y = np.array([p[1] for p in self.position])
+        # Thrust along body z at (x, y, 0): moment r × f = (y·f, −x·f, 0), plus the reaction k·f.
         return np.array([np.ones(len(x)), y, -x, np.array(self.torque_ratio)])
 
     def allocation_matrix(self) -> np.ndarray:
-        """B⁻¹: the rotor thrusts (N) of a wrench (thrust N, moments N·m), shape (4, 4)."""
-        return np.linalg.inv(self.mixing_matrix())
+        """B⁻¹: the rotor thrusts (N) of a wrench (thrust N, moments N·m), shape (4, 4).
+
+        Raises:
+          ValueError: the rotors cannot produce every wrench (a singular mixing matrix).
+        """
+        b = self.mixing_matrix()
+        if abs(np.linalg.det(b)) < 1e-12 * max(1.0, float(np.abs(b).max())) ** 4:
+            raise ValueError("the rotor layout cannot produce every thrust and moment (singular mixing matrix)")
+        return np.linalg.inv(b)
 
 
 @dataclass(frozen=True, slots=True)

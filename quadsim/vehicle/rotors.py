@@ -50,10 +50,8 @@ class RotorTable:
     time_constant: np.ndarray
 
     def mixing_matrix(self) -> np.ndarray:
-        """B with (thrust N, moment x, y, z N·m) = B · (rotor thrusts N), shape (4, 4)."""
-        x, y = self.position[:, 0], self.position[:, 1]
-        # Thrust along body z at (x, y, 0): moment r × f = (y·f, −x·f, 0), plus the reaction k·f.
-        return np.array([np.ones(N_ROTORS), y, -x, self.torque_ratio])
+        """B with (thrust N, moment x, y, z N·m) = B · (rotor thrusts N), shape (4, 4) (:class:`RotorGeometry`'s)."""
+        return self.geometry().mixing_matrix()
 
     def geometry(self) -> RotorGeometry:
         """What a controller knows of these rotors (positions, spin directions, thrust ranges)."""
@@ -61,15 +59,12 @@ class RotorTable:
                              tuple(map(float, self.thrust_min)), tuple(map(float, self.thrust_max)))  # fmt: skip
 
     def allocation_matrix(self) -> np.ndarray:
-        """B⁻¹: rotor thrusts for a wrench, shape (4, 4).
+        """B⁻¹: rotor thrusts for a wrench, shape (4, 4) (:class:`RotorGeometry`'s).
 
         Raises:
           ValueError: the rotors cannot produce every wrench (a singular mixing matrix).
         """
-        b = self.mixing_matrix()
-        if abs(np.linalg.det(b)) < 1e-12 * max(1.0, float(np.abs(b).max())) ** 4:
-            raise ValueError("the rotor layout cannot produce every thrust and moment (singular mixing matrix)")
-        return np.linalg.inv(b)
+        return self.geometry().allocation_matrix()
 
 
 @dataclass(frozen=True)
