@@ -137,13 +137,10 @@ class SimResult:
             yield self.rows(start, min(start + size, self.length))
 
     def save(self, path: Path) -> None:
-        """Write the run to an ``.npz`` file."""
-        arrays = {}
-        for f in dataclasses.fields(self):
-            value = getattr(self, f.name)
-            arrays[f.name] = np.asarray(value.value if isinstance(value, Status) else "" if value is None else value)
-        # Uncompressed: zlib would take longer than the simulation itself (0.2 s of a 12-s run).
-        np.savez(path, **arrays)
+        """Write the run to an ``.npz`` file (the ``result.npz`` format, uncompressed, without a run id)."""
+        from quadsim.sim.stored import write_result_npz
+
+        write_result_npz(Path(path), self)
 
     @classmethod
     def load(cls, path: Path) -> SimResult:
